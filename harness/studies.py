@@ -61,7 +61,9 @@ from scipy.stats import spearmanr
 from tqdm import tqdm
 
 from semiactive import synthesis
+from semiactive.iso2631 import weighting_gain
 from semiactive.parameters import PlantParams
+from semiactive.road import displacement_psd
 from semiactive.vehicle import passive_model
 
 from . import compare, runner
@@ -445,6 +447,38 @@ def _zero(h) -> bool:
     return bool(np.abs(h).max() < 1e-9)
 
 
+def road_rms(h, f_hz, V: float, road_class: str = "C", weight: str | None = None) -> float:
+    """RMS of a response to an ISO 8608 road, from its frequency response per metre of road.
+
+    The road height w has the one-sided displacement PSD G(f) = Gd(f/V)/V [m²/Hz]
+    (notes §4); the RMS is sqrt(∫ |W(f) h(f)|² G(f) df) over the frequencies ``f_hz``
+    (trapezoidal rule), the value a long simulation on that road approaches.
+
+    Parameters
+    ----------
+    h : array_like
+        Complex response per metre of road height at ``f_hz``.
+    f_hz : array_like
+        Increasing frequencies [Hz].
+    V : float
+        m/s.
+    road_class : str
+        ISO 8608 class.
+    weight : str, optional
+        ISO 2631-1 weighting ("Wd", "Wk", band-limited, as in the co-simulations'
+        metrics) applied to the response.
+    """
+    f = np.asarray(f_hz, dtype=float)
+    gain = np.abs(h) * (weighting_gain(weight, f) if weight else 1.0)
+    return float(np.sqrt(np.trapezoid(gain ** 2 * displacement_psd(f / V, road_class) / V, f)))
+
+
+def pade_phase_limit_hz(tau: float, order: int) -> float:
+    """Hz at which the exact delay e^{-s tau} lags order·π, the most phase lag an
+    order-``order`` Padé approximation (an all-pass with ``order`` poles) can give."""
+    return order / (2 * tau)
+
+
 def wheel_hop_hz(p: PlantParams) -> float:
     """Hz, the lower uncoupled wheel-hop frequency sqrt((K_t + K)/M_t) / 2 pi of the axles."""
     v = p.vehicle
@@ -456,7 +490,10 @@ class FrequencyResponse:
     """Paper Figs. 3 and 11: antiphase road -> a_y, phi, gamma, exact delay and Pade.
 
     A linear-model computation (no co-simulation): the passive design model at each
-    speed, with and without the suspension model, with both delay models.
+    speed, with and without the suspension model, with both delay models. Besides the
+    magnitude comparison: the phase lag of the delay itself (exact vs Pade, the bottom
+    panel of Fig. 11) and the RMS of each response on the ISO 8608 road (`road_rms`),
+    exact vs Pade.
     """
 
     name: ClassVar[str] = "frequency-response"
@@ -466,6 +503,8 @@ class FrequencyResponse:
     points: int = 600                          # log-spaced frequencies
     pade_order: int = 3                        # Sec. 3.1
     agree_db: float = 1.0                      # dB: "almost the same" (Fig. 11) when within this
+    road_class: str = "C"                      # ISO 8608 road of the RMS comparison (Sec. 2.3)
+    phase_deg: float = 10.0                    # deg: Padé phase error listed when it first exceeds this
 
     def quick(self) -> "FrequencyResponse":
         return replace(self, points=120)
@@ -506,11 +545,48 @@ class FrequencyResponse:
                                     f"{entry['max_db_below_wheel_hop']:.2f} | {entry['agree_up_to_hz']:.2f} |")
                     results["pade_vs_exact"][f"V={V:g} susp={susp} {name}"] = entry
 
+        # What a simulation on the ISO road gives: RMS of each response, exact delay vs Padé.
+        rms_outputs = {"a_y": ("a_y", None), "a_y Wd": ("a_y", "Wd"), "phi": ("phi", None),
+                       "gamma": ("gamma", None)}
+        results["road_rms"], rms_rows = {}, []
+        for V in self.speeds:
+            for susp in (True, False):
+                cells = []
+                for label, (name, weight) in rms_outputs.items():
+                    exact, pade = (road_rms(curves[V, susp, delay][name], f, V, self.road_class, weight)
+                                   for delay in ("exact", "pade"))
+                    none = _zero(curves[V, susp, "exact"][name])
+                    entry = {"exact": exact, "pade": pade,
+                             "difference_percent": None if none else 100 * (pade / exact - 1)}
+                    results["road_rms"][f"V={V:g} susp={susp} {label}"] = entry
+                    cells.append("0 (none)" if none else
+                                 f"{exact:.4g} / {pade:.4g} ({entry['difference_percent']:+.2f} %)")
+                rms_rows.append(f"| {V:g} | {'with' if susp else 'without'} | " + " | ".join(cells) + " |")
+
+        # The delay itself: the Padé approximation is an exact all-pass, its phase lag is bounded.
+        phase, fd = {}, np.geomspace(self.f_min, self.f_max, 20 * self.points)
+        for V in self.speeds:
+            tau = PlantParams(V=V).vehicle.wheelbase / V
+            num, den = control.pade(tau, self.pade_order)
+            d = np.polyval(num, 2j * np.pi * fd) / np.polyval(den, 2j * np.pi * fd)
+            lag_pade = -np.unwrap(np.angle(d))
+            err = np.degrees(2 * np.pi * fd * tau - lag_pade)
+            off = np.flatnonzero(np.abs(err) > self.phase_deg)
+            phase[V] = (tau, num, den)
+            results.setdefault("delay", {})[f"V={V:g}"] = {
+                "tau_s": tau, "phase_error_exceeds_deg": self.phase_deg,
+                "phase_error_exceeds_at_hz": float(fd[off[0]]) if off.size else None,
+                "pade_max_lag_deg": 180.0 * self.pade_order,
+                "exact_lag_reaches_pade_max_at_hz": pade_phase_limit_hz(tau, self.pade_order),
+                "exact_lag_at_wheel_hop_deg": float(360 * f_hop * tau),
+                "pade_lag_at_wheel_hop_deg": float(np.degrees(np.interp(f_hop, fd, lag_pade)))}
+
         for V, title, pairs in ((self.speeds[0], "fig3", [((True, "exact"), "with suspension model"),
                                                           ((False, "exact"), "without suspension model")]),
                                 (self.speeds[-1], "fig11", [((True, "exact"), "exact delay"),
                                                             ((True, "pade"), f"Padé order {self.pade_order}")])):
-            fig, axes = _figure(3, 1, (6.5, 8), sharex=True)
+            fig, axes = _figure(4 if title == "fig11" else 3, 1, (6.5, 10.5 if title == "fig11" else 8),
+                                sharex=True)
             for ax, (name, (label, unit)) in zip(axes, RESPONSE_OUTPUTS.items()):
                 for (susp, delay), legend in pairs:
                     h = curves[V, susp, delay][name]
@@ -521,6 +597,21 @@ class FrequencyResponse:
                 ax.axvline(f_hop, color="0.6", lw=0.8, ls=":")
                 ax.set_ylabel(f"|{name}/w| [{unit}]")
                 ax.set_title(f"{label}, V = {V:g} m/s", fontsize=9)
+                ax.grid(True, which="both", lw=0.3)
+                ax.legend(fontsize=8)
+            if title == "fig11":     # the delay's phase lag, which the Padé approximation must follow
+                ax = axes[-1]
+                tau, num, den = phase[V]
+                s = 2j * np.pi * f
+                ax.semilogx(f, np.degrees(2 * np.pi * f * tau), label="exact delay")
+                ax.semilogx(f, np.degrees(-np.unwrap(np.angle(np.polyval(num, s) / np.polyval(den, s)))),
+                            label=f"Padé order {self.pade_order}")
+                ax.axhline(180 * self.pade_order, color="0.4", lw=0.8, ls="--",
+                           label=f"{180 * self.pade_order}°: Padé's largest lag")
+                ax.axvline(f_hop, color="0.6", lw=0.8, ls=":")
+                ax.set_ylim(0, 2 * 180 * self.pade_order)
+                ax.set_ylabel("phase lag [deg]")
+                ax.set_title(f"front-to-rear delay L/V = {tau:.3f} s", fontsize=9)
                 ax.grid(True, which="both", lw=0.3)
                 ax.legend(fontsize=8)
             axes[-1].set_xlabel("frequency [Hz] (dotted: wheel hop)")
@@ -546,6 +637,20 @@ class FrequencyResponse:
             f"within {self.agree_db:g} dB:", "",
             "| V [m/s] | suspension model | output | max dB below wheel hop | within "
             f"{self.agree_db:g} dB up to [Hz] |", "|---|---|---|---|---|", *rows, "",
+            f"The delay (`fig11_antiphase_response.png`, bottom): the Padé approximation has |D| = 1 "
+            f"and at most {180 * self.pade_order}° of lag; its phase is off by more than "
+            f"{self.phase_deg:g}° from "
+            + ", ".join(f"{d['phase_error_exceeds_at_hz']:.2f} Hz at {V}" for V, d in
+                        ((k.split('=')[1] + " m/s", d) for k, d in results["delay"].items()))
+            + f"; the exact delay's lag reaches {180 * self.pade_order}° at "
+            + ", ".join(f"{d['exact_lag_reaches_pade_max_at_hz']:.2f} Hz at {k.split('=')[1]} m/s"
+                        for k, d in results["delay"].items()) + ".", "",
+            f"RMS on the ISO 8608 class {self.road_class} antiphase road ({self.f_min:g}–{self.f_max:g} Hz, "
+            "from |response|² × road PSD; a_y Wd: ISO 2631-1 Wd-weighted), exact delay / Padé "
+            "(difference):", "",
+            "| V [m/s] | suspension model | " + " | ".join(f"{k} [{u}]" for k, u in (
+                ("a_y", "m/s²"), ("a_y Wd", "m/s²"), ("phi", "rad"), ("gamma", "rad/s"))) + " |",
+            "|---|---|---|---|---|---|", *rms_rows, "",
             "Without the suspension model the road does not reach the tire slip, so the yaw rate is "
             "identically zero and a_y is the roll term -H_r d²phi/dt² of Eq. 8 alone."])
         return results, summary

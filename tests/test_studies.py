@@ -48,6 +48,15 @@ def test_frequency_response_pade_matches_exact_delay_at_low_frequency(tmp_path):
         np.testing.assert_allclose(np.abs(pade[name]), np.abs(exact[name]), rtol=1e-3)
     # Without the suspension model the road does not reach the tire slip: no yaw.
     assert doc["results"]["pade_vs_exact"]["V=33.3 susp=False gamma"] == {"identically_zero": True}
+    assert doc["results"]["road_rms"]["V=33.3 susp=False gamma"]["difference_percent"] is None
+    # On the ISO road the roll angle's energy lies below ~2 Hz (road PSD ~ f^-2, roll response
+    # flat to the roll resonance), where the Pade approximation is exact: equal RMS.
+    rms = doc["results"]["road_rms"]["V=16.7 susp=True phi"]
+    assert rms["exact"] > 0 and abs(rms["difference_percent"]) < 0.1
+    # A 3rd-order Pade lags at most 3 pi: the exact delay L/V gets there at 1.5 V/L.
+    delay = doc["results"]["delay"]["V=16.7"]
+    assert delay["exact_lag_reaches_pade_max_at_hz"] == pytest.approx(1.5 * 16.7 / p.vehicle.wheelbase)
+    assert delay["pade_lag_at_wheel_hop_deg"] < 540 < delay["exact_lag_at_wheel_hop_deg"]
     assert {"fig3_antiphase_response.png", "fig11_antiphase_response.png", "study.json",
             "summary.md"} <= {p.name for p in tmp_path.iterdir()}
 
