@@ -17,6 +17,7 @@ import itertools
 import logging
 import shutil
 import weakref
+from functools import partial
 from pathlib import Path
 
 from fmpy import extract, read_model_description
@@ -28,6 +29,8 @@ from fmpy import calloc, free
 from . import pythonfmu_exit
 
 log = logging.getLogger(__name__)
+#: A C function returning an int, with no declared arguments (`Slave.bound_call`).
+_UNTYPED = ctypes.CFUNCTYPE(ctypes.c_int)
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 #: Live instances by the componentEnvironment their FMU passes back to the logger.
@@ -126,16 +129,24 @@ class Slave:
         unknown = next(u for u in self.md.outputs if u.variable.name == output)
         return {v.name for v in unknown.dependencies}
 
-    def function(self, name: str):
-        """The library's FMI function ``name`` (e.g. "fmi2DoStep") with fmpy's prototype.
+    def bound_call(self, name: str, *args):
+        """The library's FMI function ``name`` (e.g. "fmi2DoStep") on this instance, as a
+        call without arguments: the step path's form of an FMI call.
 
-        For the step path: call it with ``self.fmu.component`` and ctypes arguments, then
-        pass the returned status to `check`.
+        ``args`` follow the instance argument and are converted once to the C types of
+        fmpy's prototype; ctypes objects (arrays, a ``c_double`` the caller updates) are
+        passed as they are. The call goes through a pointer without a prototype, which
+        skips ctypes' conversion of every argument on every call (0.1-0.5 us of the
+        1-1.7 us an FMI call into a pythonfmu FMU costs, docs/performance.md). Pass the
+        returned status to `check`.
         """
-        return getattr(self.fmu.dll, name)
+        function = getattr(self.fmu.dll, name)
+        typed = [a if isinstance(a, (t, ctypes.Array)) else t(a)
+                 for a, t in zip((self.fmu.component, *args), function.argtypes, strict=True)]
+        return partial(_UNTYPED(ctypes.cast(function, ctypes.c_void_p).value), *typed)
 
     def check(self, status: int, call: str, time: float | None = None, variables=()) -> None:
-        """Raise `FmuError` if a status returned by `function` is worse than fmi2Warning."""
+        """Raise `FmuError` if a status returned by `bound_call` is worse than fmi2Warning."""
         if status == 1:
             log.warning("%s: %s at t = %.6g s returned warning", self.name, call, time)
         elif status:

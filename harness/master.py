@@ -1,29 +1,31 @@
-"""The co-simulation master: fixed-step Gauss-Seidel over a `System` of FMI 2.0 CS FMUs.
+"""The co-simulation master: fixed-step Gauss-Seidel or Jacobi over a `System` of FMI 2.0 CS FMUs.
 
-Coupling scheme (docs/cosimulation.md): in the macro step from t_k to t_k+1 every
-component, in the system's order, does ``fmi2DoStep(t_k, h)``; right after it its
-outputs are read and set on the inputs they feed. With the order road -> plant ->
-controller this is exactly the loop of `semiactive.closed_loop.simulate`:
+Coupling schemes (docs/cosimulation.md), in the macro step from t_k to t_k+1:
 
-1. road.doStep, then road -> plant: the plant gets the heights at t_k+1;
-2. plant.doStep (with the command c_cmd(t_k) still held), then plant -> controller:
-   the controller gets the measurement at t_k+1;
-3. controller.doStep, then controller -> plant: c_cmd(t_k+1), held by the plant over
-   the next step.
+- **Gauss-Seidel** (the default): per component in the system's order, its connected
+  inputs are set from the latest outputs, it does ``fmi2DoStep(t_k, h)``, and its outputs
+  are read. With the order road -> plant -> controller this is exactly the loop of
+  `semiactive.closed_loop.simulate`: the plant steps with the heights of t_k+1 and the
+  command c_cmd(t_k), the controller answers the measurement of t_k+1, and its command
+  is held by the plant over the next step.
+- **Jacobi**: every input is set from the outputs of t_k, then every component steps,
+  then every output is read (libcosim's fixed-step algorithm, fmpy's container FMU):
+  one step more of delay on every connection.
 
 Time is ``start + k * h`` from the integer step counter k. After
-``fmi2ExitInitializationMode`` every connection is propagated once in the same order,
-so the first step sees the initial outputs (e.g. the controller's rest command).
+``fmi2ExitInitializationMode`` the connections are propagated once in the coupling
+order, so the first step sees the initial outputs (e.g. the controller's rest command).
 
 Each component's outputs (connected and recorded) are read with one ``fmi2GetReal``
-into its slice of one preallocated ctypes array, the "bus"; the inputs a component
-feeds on one other component are contiguous in the bus and are set with one
-``fmi2SetReal`` straight from it (no copy). Every row of the recording is a copy of the
-bus.
+into its slice of one preallocated ctypes array, the "bus"; each component's connected
+inputs are set with one ``fmi2SetReal`` straight from the bus, or, when they come from
+several components, from a small buffer the bus runs are first copied into. Every row
+of the recording is a copy of the bus.
 """
 from __future__ import annotations
 
 import ctypes
+import itertools
 import logging
 import time as clock
 from contextlib import ExitStack
@@ -49,8 +51,8 @@ _CHUNK = 1000
 class Event:
     """Set the Real input ``variable`` ("component.input") to ``value`` at ``time``.
 
-    Applied before the macro step that starts at ``time`` (a communication point); an
-    input that is connected keeps the value until its source next writes it.
+    Applied before the macro step that starts at ``time`` (a communication point) and
+    held until the next event on it; the input must not be connected.
     """
 
     time: float
@@ -65,6 +67,10 @@ def step_count(start: float, stop: float, step: float) -> int:
         raise ValueError(f"stop time {stop} s is not start {start} s plus a positive whole "
                          f"number of steps of {step} s")
     return n
+
+
+_MEMMOVE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t)(
+    ctypes.cast(ctypes.memmove, ctypes.c_void_p).value)    # returns None: "no error" in the step loop
 
 
 class _Plan:
@@ -83,6 +89,7 @@ class _Plan:
 
     def __init__(self, system: System, slaves: dict[str, Slave], record, step: float):
         order = system.names
+        self.scheme = system.scheme
         self.slaves = slaves
         feeds = {}                            # destination -> source
         for c in system.connections:
@@ -93,34 +100,33 @@ class _Plan:
                     raise ValueError(f"system {system.name}: connection {c.source} -> {c.destination}: "
                                      f"{qualified} is not a Real {causality}")
             feeds[c.destination] = c.source
-        self._check_feedthrough(order, feeds, record)
+        self.feeds = feeds
+        if self.scheme == "gauss-seidel":
+            self._check_feedthrough(order, feeds, record)
 
-        # The bus: per component in coupling order, its connected outputs grouped by
-        # destination component, then its other recorded variables.
         self.reads = {}                       # component -> (bus offset, qualified names)
-        self.sets = []                        # (source, destination, bus offset, inputs)
         index = {}                            # qualified variable -> bus index
         n = 0
-        for name in order:
-            names = []
-            for dest in order:
-                pairs = [c for c in system.connections
-                         if split(c.source)[0] == name and split(c.destination)[0] == dest]
-                if pairs:
-                    self.sets.append((name, dest, n + len(names), [split(c.destination)[1] for c in pairs]))
-                    names += [c.source for c in pairs]
-            names += [q for q in record if split(q)[0] == name and q not in names and q not in feeds]
-            for i, qualified in enumerate(names):
-                index.setdefault(qualified, n + i)
+        for name, names in _bus_layout(order, feeds, record):
+            index.update((q, n + i) for i, q in enumerate(names))
             self.reads[name] = (n, names)
             n += len(names)
+        # Per destination, its connected inputs ordered by their sources' bus positions,
+        # so that the values are a few contiguous runs of the bus.
+        self.sets = {}                        # component -> (inputs, bus indices)
+        for name in order:
+            inputs = sorted((split(d)[1] for d in feeds if split(d)[0] == name),
+                            key=lambda v: index[feeds[f"{name}.{v}"]])
+            if inputs:
+                self.sets[name] = (inputs, [index[feeds[f"{name}.{v}"]] for v in inputs])
         self.bus = (ctypes.c_double * n)()
         self.bus_array = np.frombuffer(self.bus)              # a view, not a copy
-        # A recorded connected input shows its source's value: what the input holds at
-        # the end of the macro step.
+        # A recorded connected input shows its source's value, the value the input gets
+        # for the next macro step.
         self.columns = [index[feeds.get(q, q)] for q in record]
         self.time = ctypes.c_double()         # the communication point fmi2DoStep reads
         self.step = ctypes.c_double(step)
+        self._buffers = []                    # keeps the gathered-input arrays alive
 
     def _check_feedthrough(self, order, feeds, record) -> None:
         """Refuse outputs that depend directly on an input set after their component's
@@ -145,28 +151,106 @@ class _Plan:
         vrs = slave.vr(*names)
         return (ctypes.c_uint * len(vrs))(*vrs)
 
-    def calls(self):
-        """The FMI calls of one macro step, in order, as (function, slave, call name,
-        variables, after the doStep); every function takes no argument (``fmi2DoStep``
-        reads the communication point from `time`, which the loop sets)."""
+    def _set_inputs(self, name: str) -> list:
+        """The calls that set a component's connected inputs from the bus: one
+        ``fmi2SetReal``, straight from the bus if the values are one contiguous run,
+        else from a buffer the runs are first copied into (``memmove``, no FMI call)."""
+        if name not in self.sets:
+            return []
+        inputs, positions = self.sets[name]
+        target = self.slaves[name]
+        runs = []                             # (bus start, buffer start, length)
+        for i, p in enumerate(positions):
+            if runs and p == runs[-1][0] + runs[-1][2]:
+                runs[-1] = (runs[-1][0], runs[-1][1], runs[-1][2] + 1)
+            else:
+                runs.append((p, i, 1))
         ops = []
-        for name, slave in self.slaves.items():
-            component = slave.fmu.component
-            ops.append((partial(slave.function("fmi2DoStep"), component, self.time, self.step, 1),
-                        slave, "fmi2DoStep", (), False))
-            start, names = self.reads[name]
-            if names:
-                variables = tuple(split(q)[1] for q in names)
-                ops.append((partial(slave.function("fmi2GetReal"), component, self._refs(slave, variables),
-                                    len(names), self._values(start, len(names))),
-                            slave, "fmi2GetReal", variables, True))
-            for source, dest, start, inputs in self.sets:
-                if source == name:
-                    target = self.slaves[dest]
-                    ops.append((partial(target.function("fmi2SetReal"), target.fmu.component,
-                                        self._refs(target, inputs), len(inputs), self._values(start, len(inputs))),
-                                target, "fmi2SetReal", tuple(inputs), True))
+        if len(runs) == 1:
+            values = self._values(positions[0], len(inputs))
+        else:
+            values = (ctypes.c_double * len(inputs))()
+            self._buffers.append(values)
+            size = ctypes.sizeof(ctypes.c_double)
+            bus, buffer = ctypes.addressof(self.bus), ctypes.addressof(values)
+            for start, offset, length in runs:
+                ops.append((partial(_MEMMOVE, buffer + offset * size, bus + start * size, length * size),
+                            target, "memmove", (), False))
+        ops.append((target.bound_call("fmi2SetReal", self._refs(target, inputs), len(inputs), values),
+                    target, "fmi2SetReal", tuple(inputs), False))
         return ops
+
+    def _get_outputs(self, name: str) -> list:
+        """The ``fmi2GetReal`` of a component's connected and recorded outputs into the bus."""
+        start, names = self.reads[name]
+        if not names:
+            return []
+        slave = self.slaves[name]
+        variables = tuple(split(q)[1] for q in names)
+        return [(slave.bound_call("fmi2GetReal", self._refs(slave, variables), len(names),
+                                  self._values(start, len(names))),
+                 slave, "fmi2GetReal", variables, True)]
+
+    def _do_step(self, name: str) -> list:
+        slave = self.slaves[name]
+        return [(slave.bound_call("fmi2DoStep", self.time, self.step, 1),
+                 slave, "fmi2DoStep", (), False)]
+
+    def propagation(self):
+        """The calls of the initial propagation: in coupling order, each component's inputs
+        set, then its outputs read (the ``at_end`` flags are meaningless here)."""
+        return [op for name in self.slaves for op in self._set_inputs(name) + self._get_outputs(name)]
+
+    def calls(self):
+        """The calls of one macro step, in order, as (function, slave, call name, variables,
+        at_end: whether a failure is reported at the end of the step). Every function takes
+        no argument and returns 0 or None on success (``fmi2DoStep`` reads the
+        communication point from `time`, which the loop sets).
+
+        Gauss-Seidel: per component in order, set its inputs, doStep, get its outputs, so
+        a component sees the outputs of the components before it at t_k+1. Jacobi: set
+        every input, then every doStep, then get every output: all see the values of t_k.
+        """
+        names = list(self.slaves)
+        if self.scheme == "jacobi":
+            return ([op for n in names for op in self._set_inputs(n)]
+                    + [op for n in names for op in self._do_step(n)]
+                    + [op for n in names for op in self._get_outputs(n)])
+        return [op for n in names for op in self._set_inputs(n) + self._do_step(n) + self._get_outputs(n)]
+
+
+def _bus_layout(order, feeds: dict, record, limit: int = 5040) -> list[tuple[str, list[str]]]:
+    """The bus as (component, its qualified outputs) blocks: each block is read by one
+    ``fmi2GetReal``; blocks, and the groups inside them (outputs by the set of components
+    they feed, then the other recorded ones), are ordered so that every component's
+    connected inputs are as few contiguous runs of the bus as possible (one run: one
+    ``fmi2SetReal`` straight from the bus). The first ``limit`` orderings are searched,
+    coupling order first, so a tie keeps it."""
+    blocks = {}
+    for name in order:
+        groups: dict[frozenset, list[str]] = {}
+        for source in dict.fromkeys(s for s in feeds.values() if split(s)[0] == name):
+            fed = frozenset(split(d)[0] for d, s in feeds.items() if s == source)
+            groups.setdefault(fed, []).append(source)
+        extra = [q for q in record if split(q)[0] == name and q not in feeds.values() and q not in feeds]
+        blocks[name] = list(groups.values()) + ([list(dict.fromkeys(extra))] if extra else [])
+
+    def count(layout) -> int:
+        position, k = {}, 0
+        for _, names in layout:
+            for q in names:
+                position[q] = k
+                k += 1
+        total = 0
+        for dest in order:
+            p = sorted(position[s] for d, s in feeds.items() if split(d)[0] == dest)
+            total += sum(1 for i in range(len(p)) if i == 0 or p[i] != p[i - 1] + 1)
+        return total
+
+    candidates = ([(name, [q for g in inner[i] for q in g]) for i, name in enumerate(names)]
+                  for names in itertools.permutations(order)
+                  for inner in itertools.product(*(itertools.permutations(blocks[n]) for n in names)))
+    return min(itertools.islice(candidates, limit), key=count)
 
 
 def _expand(record, slaves) -> list[str]:
@@ -186,7 +270,7 @@ def _expand(record, slaves) -> list[str]:
     return names
 
 
-def _events(events, start: float, step: float, n_steps: int, slaves):
+def _events(events, start: float, step: float, n_steps: int, slaves, feeds):
     """{step index: [(slave, input, value)]} of the events, checked."""
     out: dict[int, list] = {}
     for e in events:
@@ -194,6 +278,9 @@ def _events(events, start: float, step: float, n_steps: int, slaves):
         if component not in slaves or slaves[component].causality(variable) != "input" \
                 or slaves[component].variables[variable].type != "Real":
             raise ValueError(f"event at t = {e.time} s: {e.variable} is not a Real input of a component")
+        if e.variable in feeds:
+            raise ValueError(f"event at t = {e.time} s: {e.variable} is connected to {feeds[e.variable]}, "
+                             f"which sets it before every step; only unconnected inputs take events")
         k = round((e.time - start) / step)
         if not (0 <= k < n_steps and abs(start + k * step - e.time) <= 1e-9 * max(1.0, abs(e.time))):
             raise ValueError(f"event at t = {e.time} s: not a communication point start + k * {step} s "
@@ -264,7 +351,7 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
             slaves[c.name] = slave
         record = _expand(record, slaves)
         plan = _Plan(system, slaves, record, h)
-        scheduled = _events(events, start_time, h, n_steps, slaves)
+        scheduled = _events(events, start_time, h, n_steps, slaves, plan.feeds)
 
         for name, slave in slaves.items():
             slave.instantiate(start_time, stop_time)
@@ -274,10 +361,9 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
         for slave in slaves.values():
             slave.exit_initialization()
 
+        for op, slave, call, variables, _ in plan.propagation():
+            slave.check(op(), call, start_time, variables)
         ops = plan.calls()
-        for op, slave, call, variables, after in ops:    # initial propagation
-            if after:
-                slave.check(op(), call, start_time, variables)
         rows = np.empty((n_steps + 1, len(plan.bus_array)))
         rows[0] = plan.bus_array
         log.info("%s: %d steps of %g s, %d variables recorded", system.name, n_steps, h, len(record))
@@ -294,10 +380,10 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
                             slave.time = t
                             slave.set_start_values({variable: value})
                         next_event = min(scheduled, default=n_steps)
-                    for op, slave, call, variables, after in ops:
+                    for op, slave, call, variables, at_end in ops:
                         status = op()
                         if status:
-                            slave.check(status, call, start_time + (k + 1) * h if after else t, variables)
+                            slave.check(status, call, start_time + (k + 1) * h if at_end else t, variables)
                     rows[k + 1] = bus
                 bar.update(min(_CHUNK, n_steps - k0))
         t_done, cpu_done = clock.perf_counter(), clock.process_time()

@@ -6,6 +6,7 @@ import logging
 import tempfile
 import time as clock
 import zipfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -41,9 +42,12 @@ def _record(scenario: Scenario):
     return "all" if scenario.record == "all" else tuple(dict.fromkeys((*scenario.record, *METRIC_SIGNALS)))
 
 
-def run(scenario: Scenario, fmu_dir, progress: bool = False) -> Result:
-    """Co-simulate the scenario with the FMUs in ``fmu_dir`` (see `harness.master.simulate`)."""
+def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None = None) -> Result:
+    """Co-simulate the scenario with the FMUs in ``fmu_dir`` (see `harness.master.simulate`);
+    ``scheme`` replaces the system's coupling scheme."""
     system = resolve_system(scenario, fmu_dir)
+    if scheme is not None:
+        system = replace(system, scheme=scheme)
     return simulate(system, fmu_dir, scenario.duration, step=scenario.step,
                     parameters=scenario.parameters(system), record=_record(scenario),
                     events=scenario.events, progress=progress)
@@ -62,7 +66,7 @@ def _controller(scenario: Scenario, fmu_dir):
     return HinfRuntime(design, d.passive, d.c_min, d.c_max, v_eps)
 
 
-def reference(scenario: Scenario, fmu_dir=None) -> Result:
+def reference(scenario: Scenario, fmu_dir=None, scheme: str = "gauss-seidel") -> Result:
     """The scenario run by the monolithic loop `semiactive.closed_loop.simulate`.
 
     The same model objects as inside the FMUs (`DiscretePlant`, `RoadInput`, the
@@ -75,6 +79,8 @@ def reference(scenario: Scenario, fmu_dir=None) -> Result:
     scenario : Scenario
     fmu_dir : str or Path, optional
         Needed for the H-infinity designs only (their matrices travel in the FMU).
+    scheme : {"gauss-seidel", "jacobi"}
+        The co-simulation's coupling scheme to reproduce.
     """
     t_wall = clock.perf_counter()
     p = scenario.plant_params()
@@ -84,7 +90,7 @@ def reference(scenario: Scenario, fmu_dir=None) -> Result:
                      scenario.speed, p.vehicle.wheelbase, scenario.road.phase, scenario.road.fade_in)
     controller = _controller(scenario, fmu_dir)
     t_loop, cpu_loop = clock.perf_counter(), clock.process_time()
-    out = closed_loop(plant, road, controller, n)
+    out = closed_loop(plant, road, controller, n, scheme)
     t_done, cpu_done = clock.perf_counter(), clock.process_time()
     z_r = road.heights_array(np.concatenate([[0.0], np.arange(n) * scenario.step + scenario.step]))
     columns = {f"plant.{name}": out[name] for name in PLANT_OUTPUT_NAMES}

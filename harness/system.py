@@ -23,7 +23,7 @@ from .config import ConfigError, Table, read_toml
 #: The systems shipped with the harness, by name.
 SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
 #: Coupling schemes the master implements.
-SCHEMES = ("gauss-seidel",)
+SCHEMES = ("gauss-seidel", "jacobi")
 _NAME = re.compile(r"[A-Za-z_]\w*\Z")
 
 

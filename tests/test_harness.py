@@ -37,8 +37,8 @@ def both_roads(design, duration=3.0, **data):
                                f"test {phase}") for phase in ("coordinate", "antiphase")]
 
 
-def assert_equal_loops(scenarios, fmu_dir, signals):
-    runs = [(runner.run(s, fmu_dir), runner.reference(s, fmu_dir)) for s in scenarios]
+def assert_equal_loops(scenarios, fmu_dir, signals, scheme="gauss-seidel"):
+    runs = [(runner.run(s, fmu_dir, scheme=scheme), runner.reference(s, fmu_dir, scheme)) for s in scenarios]
     for name in signals:
         scale = max(np.max(np.abs(ref[name])) for _, ref in runs)
         assert scale > 0, name
@@ -54,6 +54,19 @@ def test_cosimulation_equals_the_monolithic_loop(fmu_dir, design):
     commands = [f"controller.{s}{i}" for s in ("c_cmd", "F_cmd") for i in (1, 2, 3, 4)]
     signals = SIGNALS + tuple(commands[:4] if design == "passive" else commands)   # passive F_cmd = 0
     assert_equal_loops(both_roads(design), fmu_dir, signals)
+
+
+def test_jacobi_cosimulation_equals_the_monolithic_jacobi_loop(fmu_dir):
+    # Every connection one step later than in Gauss-Seidel: an independent loop with that
+    # timing gives the same doubles, and the schemes differ by more than rounding.
+    if not has_controller(fmu_dir):
+        pytest.skip("HinfController.fmu not built")
+    scenarios = both_roads("hinf_susp", duration=2.0)
+    signals = SIGNALS + tuple(f"controller.F_cmd{i}" for i in (1, 2, 3, 4))
+    assert_equal_loops(scenarios, fmu_dir, signals, scheme="jacobi")
+    jacobi, seidel = (runner.run(scenarios[1], fmu_dir, scheme=s) for s in ("jacobi", "gauss-seidel"))
+    scale = np.max(np.abs(seidel["plant.a_y"]))
+    assert np.max(np.abs(jacobi["plant.a_y"] - seidel["plant.a_y"])) > 1e-4 * scale
 
 
 def test_road_and_plant_equal_the_monolithic_loop(fmu_dir):
@@ -139,6 +152,13 @@ def closed(monkeypatch):
         close(self)
     monkeypatch.setattr(master.Slave, "close", spy)
     return names
+
+
+def test_event_on_a_connected_input_is_refused(fmu_dir, closed):
+    # Its source sets it before every step, so the event would have no effect.
+    with pytest.raises(ValueError, match=r"plant.z_r1 is connected to road.z_r1"):
+        simulate(load_system("road_plant"), fmu_dir, 1.0, events=[Event(0.5, "plant.z_r1", 0.1)])
+    assert sorted(closed) == ["plant", "road"]
 
 
 def test_fmu_error_mid_run_names_fmu_call_and_time_and_frees_all(fmu_dir, closed):

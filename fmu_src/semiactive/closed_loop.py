@@ -9,7 +9,9 @@ in the macro step from t_k to t_k+1,
 2. the plant steps with that road height and the command c_cmd(t_k) held;
 3. the controller reads the plant's outputs at t_k+1 and returns c_cmd(t_k+1).
 
-So every command uses the measurement of the same instant.
+So every command uses the measurement of the same instant. With ``scheme="jacobi"`` the
+loop is the master's Jacobi scheme instead: in every step the plant gets the road
+heights and the command of t_k, the controller the measurement of t_k, and all step.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ A_Z = [PLANT_OUTPUT_INDEX[f"a_z{i}"] for i in (1, 2, 3, 4)]
 V_S = [PLANT_OUTPUT_INDEX[f"v_s{i}"] for i in (1, 2, 3, 4)]
 
 
-def simulate(plant: DiscretePlant, road, controller, n_steps: int):
+def simulate(plant: DiscretePlant, road, controller, n_steps: int, scheme: str = "gauss-seidel"):
     """Run the loop for ``n_steps`` steps of ``plant.dt`` from the plant's current state.
 
     Parameters
@@ -32,6 +34,8 @@ def simulate(plant: DiscretePlant, road, controller, n_steps: int):
         current measurement, and ``step(a_z, v_s) -> (c_cmd, F_cmd)``, which takes the
         measurement of the next instant and returns its command.
     n_steps : int
+    scheme : {"gauss-seidel", "jacobi"}
+        The master's coupling scheme to reproduce (docs/cosimulation.md).
 
     Returns
     -------
@@ -46,12 +50,24 @@ def simulate(plant: DiscretePlant, road, controller, n_steps: int):
     Y[0] = plant.y
     C[0], Fc[0] = controller.output()
     c_cmd = C[0]
-    for k in range(n_steps):
-        plant.step(road.heights(k * dt + dt), c_cmd)
-        y = plant.y
-        Y[k + 1] = y
-        c_cmd, Fc[k + 1] = controller.step(y[A_Z], y[V_S])
-        C[k + 1] = c_cmd
+    if scheme == "gauss-seidel":
+        for k in range(n_steps):
+            plant.step(road.heights(k * dt + dt), c_cmd)
+            y = plant.y
+            Y[k + 1] = y
+            c_cmd, Fc[k + 1] = controller.step(y[A_Z], y[V_S])
+            C[k + 1] = c_cmd
+    elif scheme == "jacobi":
+        z_r = road.heights(0.0)                 # the road's outputs after initialisation
+        for k in range(n_steps):
+            a_z, v_s = plant.y[A_Z], plant.y[V_S]     # copies: the measurement of t_k
+            plant.step(z_r, c_cmd)
+            Y[k + 1] = plant.y
+            c_cmd, Fc[k + 1] = controller.step(a_z, v_s)
+            C[k + 1] = c_cmd
+            z_r = road.heights(k * dt + dt)
+    else:
+        raise ValueError(f"scheme {scheme!r} is not allowed: 'gauss-seidel' or 'jacobi'")
     out = {name: Y[:, i] for i, name in enumerate(PLANT_OUTPUT_NAMES)}
     out.update(time=np.arange(n_steps + 1) * dt, c_cmd=C, F_cmd=Fc)
     return out
