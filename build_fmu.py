@@ -22,8 +22,11 @@ PACKAGE = SOURCES / "semiactive"
 #: FMU name -> slave script; the script's class has the FMU's name.
 FMUS = {"VehiclePlant": "VehiclePlant.py", "Road": "Road.py", "HinfController": "HinfController.py"}
 #: Capability flags that differ from pythonfmu's defaults: the controller's designs are
-#: discretised for one step size, so it refuses others.
-OPTIONS = {"HinfController": {"canHandleVariableCommunicationStepSize": False}}
+#: discretised for one step size, so it refuses others; every FMU gets and sets its whole
+#: state, serialized too (semiactive.fmi, tests/test_state.py).
+_STATE = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
+OPTIONS = {"VehiclePlant": _STATE, "Road": _STATE,
+           "HinfController": {"canHandleVariableCommunicationStepSize": False, **_STATE}}
 DEFAULT_CACHE = HERE / "build" / "cache"
 
 log = logging.getLogger("build_fmu")

@@ -76,6 +76,17 @@ class HinfController(Fmi2Slave):
         self.controller = None                 # built at exitInitializationMode
 
     get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
+    _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
+    _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
+    _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
+
+    def runtime_state(self):
+        """The controller's internal state for `fmi.get_fmu_state` ({} before initialization)."""
+        return self.controller.state() if self.controller is not None else {}
+
+    def restore_runtime(self, state):
+        if self.controller is not None:
+            self.controller.restore(state)
 
     def exit_initialization_mode(self):
         t = self.table
@@ -104,4 +115,4 @@ class HinfController(Fmi2Slave):
 
     def _publish(self, command):
         c_cmd, F_cmd = command
-        self.table.values[self.outputs] = c_cmd.tolist() + F_cmd.tolist()
+        self.table.values[self.outputs] = c_cmd + F_cmd

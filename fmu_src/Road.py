@@ -1,4 +1,5 @@
 """Road.fmu: ISO 8608 road heights under the four wheels, rear delayed by L/V (docs/model.md §7)."""
+import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
@@ -34,6 +35,18 @@ class Road(Fmi2Slave):
         self.start_time = 0.0
 
     get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
+    _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
+    _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
+    _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
+
+    def runtime_state(self):
+        """For `fmi.get_fmu_state`: the road is a function of time and the parameters, and
+        its heights are outputs in the table; only the start time is kept (used at
+        exitInitializationMode)."""
+        return {"start_time": np.array(self.start_time, dtype=float)}
+
+    def restore_runtime(self, state):
+        self.start_time = float(state["start_time"])
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = start_time

@@ -1,12 +1,11 @@
 """VehiclePlant.fmu: the paper's full vehicle with four semi-active dampers (docs/model.md)."""
-import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
 from semiactive import fmi
 from semiactive.fmi import Variable, VariableTable
 from semiactive.parameters import FLAT_FIELDS, PlantParams, check_plant_params
-from semiactive.plant import PLANT_OUTPUT_INDEX, PLANT_OUTPUT_INFO, DiscretePlant
+from semiactive.plant import PLANT_OUTPUT_INFO, DiscretePlant
 
 #: Outputs: all of the plant's but the tire deflections, which would feed the road
 #: through directly (docs/fmus.md).
@@ -43,18 +42,25 @@ class VehiclePlant(Fmi2Slave):
         self.table = VariableTable(self, VARIABLES)
         self.inputs = self.table.group("input")
         self.outputs = self.table.group("output")
-        self.output_rows = np.array([PLANT_OUTPUT_INDEX[n] for n in OUTPUTS])
-        # The held inputs as arrays (numpy's fast paths in DiscretePlant.step):
-        # z_r1..4, c_cmd1..4, delta_f.
-        self.u = np.zeros(self.inputs.stop - self.inputs.start)
         self.plant = None                      # built at exitInitializationMode
 
     get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
+    _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
+    _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
+    _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
+
+    def runtime_state(self):
+        """The plant's internal state for `fmi.get_fmu_state` ({} before initialization)."""
+        return self.plant.state() if self.plant is not None else {}
+
+    def restore_runtime(self, state):
+        if self.plant is not None:
+            self.plant = self.plant.restore(state)
 
     def exit_initialization_mode(self):
         params = PlantParams().with_values(**{name: self.table[name] for name in FLAT_FIELDS})
         if self.table.freeze(check_plant_params(params)):
-            self.plant = DiscretePlant(params, STEP)
+            self.plant = DiscretePlant(params, STEP, OUTPUTS)
             self._publish()
 
     def do_step(self, current_time, step_size):
@@ -62,11 +68,10 @@ class VehiclePlant(Fmi2Slave):
             return False
         if step_size != self.plant.dt:
             self.plant = self.plant.with_step(step_size)
-        u = self.u
-        u[:] = self.table.values[self.inputs]
+        u = self.table.values[self.inputs]     # z_r1..4, c_cmd1..4, delta_f
         self.plant.step(u[0:4], u[4:8], u[8])
         self._publish()
         return True
 
     def _publish(self):
-        self.table.values[self.outputs] = self.plant.y[self.output_rows].tolist()
+        self.table.values[self.outputs] = self.plant.y.tolist()

@@ -16,7 +16,8 @@ layers of checks (docs/interoperability.md lists every rule):
    setupExperiment, initialize, 10 default steps, terminate, free, with the log messages
    captured), ``start`` (values after fmi2Instantiate equal the declared start values),
    ``reset``, ``capabilities`` (each claimed flag exercised: variable step size, two
-   instances at once, get/set and serialize FMU state, memory callbacks).
+   instances at once, get/set and serialize FMU state -- bit for bit, also in the other
+   instance, and bytes that are no state refused without fmi2Fatal --, memory callbacks).
 
 The runtime checks run in a child process (the same interpreter): an FMU that crashes its
 host -- pythonfmu 0.7 turns a Python exception into fmi2Fatal and later a double free --
@@ -617,6 +618,7 @@ class _Instance:
 
         self.name, self.messages = name, messages
         self.memory_calls = 0
+        self.fatal = False          # after fmi2Fatal nothing may be called (pythonfmu: a double free)
 
         def allocate(n, size):
             self.memory_calls += 1
@@ -653,6 +655,7 @@ class _Instance:
         try:
             return 0, getattr(self.fmu, name)(*args)
         except FMICallException as error:
+            self.fatal = self.fatal or error.status == 4
             return error.status, None
 
     def instantiate(self) -> bool:
@@ -664,7 +667,7 @@ class _Instance:
         return True
 
     def free(self):
-        if self.instantiated:
+        if self.instantiated and not self.fatal:
             self.instantiated = False
             self.call("terminate")
             self.fmu.fmi2FreeInstance(self.fmu.component)
@@ -847,16 +850,18 @@ def runtime_checks(path) -> dict:
                                     + _first_difference(first, second, names))
                 if second is not None and cs.canGetAndSetFMUstate:
                     _phase("fmi2GetFMUstate / fmi2SetFMUstate")
-                    problems += _state_problems(b, md, h, t0 + SMOKE_STEPS * h, names,
-                                                cs.canSerializeFMUstate)
+                    problems += _state_problems(b, a, md, h, t0 + SMOKE_STEPS * h,
+                                                cs.canSerializeFMUstate, messages, notes)
         elif cs.canGetAndSetFMUstate:
             notes.append("canGetAndSetFMUstate not exercised: one instance per process only")
         if not cs.canGetAndSetFMUstate:
             notes.append("canGetAndSetFMUstate is false: fmi2GetFMUstate not called")
 
         _phase("fmi2Reset")
-        status, _ = a.call("reset")
-        if status:
+        status, _ = a.call("reset") if not a.fatal else (0, None)
+        if a.fatal:
+            notes.append("fmi2Reset not exercised: check_a returned fmi2Fatal before")
+        elif status:
             problems.append(f"reset: fmi2Reset returned {STATUS[status]}")
         else:
             again = _run(a, md, SMOKE_STEPS, h, t0, problems, "after fmi2Reset")
@@ -866,6 +871,11 @@ def runtime_checks(path) -> dict:
 
         _phase("fmi2Terminate / fmi2FreeInstance")
         for instance in instances:
+            if instance.fatal:          # pythonfmu released its objects already
+                notes.append(f"{instance.name} not freed after fmi2Fatal (pythonfmu 0.7 would "
+                             f"release its objects twice)")
+                instance.instantiated = False
+                continue
             status, _ = instance.call("terminate")
             if status:
                 problems.append(f"runtime: {instance.name}: fmi2Terminate returned {STATUS[status]}")
@@ -912,43 +922,91 @@ def _optional_capabilities(instance, md) -> list[str]:
     return problems
 
 
-def _state_problems(instance, md, h, t, names, serialize) -> list[str]:
-    """Get the state, step 5 times, set it back, step again: the same outputs, bit for bit."""
+def _state_problems(instance, other, md, h, t, serialize, messages, notes) -> list[str]:
+    """Get the state, step 5 times, set it back, step again: the same outputs, bit for bit.
+
+    With canSerializeFMUstate also: the same through serialize/deserialize, in this
+    instance and in `other` (another instance of the FMU, initialized with the same
+    parameters); and bytes that are no FMU state must be refused without fmi2Fatal
+    (`_refusal_problems`).
+    """
     problems = []
     vrs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
 
-    def steps(start):
+    def steps(fmu, start):
         rows = []
         for k in range(5):
-            if _excite(instance, md, k) or instance.call("doStep", start + k * h, h)[0]:
+            if _excite(fmu, md, k) or fmu.call("doStep", start + k * h, h)[0]:
                 return None
-            rows.append(instance.call("getReal", vrs)[1])
+            rows.append(fmu.call("getReal", vrs)[1])
         return rows
 
     status, state = instance.call("getFMUstate")
     if status:
         return [f"capabilities: canGetAndSetFMUstate is true but fmi2GetFMUstate returned {STATUS[status]}"]
-    ahead = steps(t)
+    ahead = steps(instance, t)
     status, _ = instance.call("setFMUstate", state)
     if status:
         problems.append(f"capabilities: fmi2SetFMUstate returned {STATUS[status]}")
-    elif ahead is not None and steps(t) != ahead:
+    elif ahead is not None and steps(instance, t) != ahead:
         problems.append("capabilities: after fmi2SetFMUstate the FMU does not repeat the steps "
                         "taken from that state")
-    if serialize:
+    if serialize and not instance.fatal:
         status, data = instance.call("serializeFMUstate", state)
         if status:
             problems.append(f"capabilities: canSerializeFMUstate is true but fmi2SerializeFMUstate "
                             f"returned {STATUS[status]}")
         else:
-            status, copy = instance.call("deSerializeFMUstate", data)
-            if status or instance.call("setFMUstate", copy)[0] or steps(t) != ahead:
-                problems.append("capabilities: a de-serialized FMU state does not repeat the steps "
-                                "taken from the original state")
-            if not status:
-                instance.call("freeFMUstate", copy)
-    instance.call("freeFMUstate", state)
+            for fmu, where in ((instance, ""), (other, " in another instance")):
+                if fmu is None or fmu.fatal:
+                    continue
+                _phase(f"fmi2DeSerializeFMUstate / fmi2SetFMUstate{where}")
+                status, copy = fmu.call("deSerializeFMUstate", data)
+                if status or fmu.call("setFMUstate", copy)[0] or steps(fmu, t) != ahead:
+                    problems.append(f"capabilities: a de-serialized FMU state{where} does not "
+                                    f"repeat the steps taken from the original state")
+                if not status and not fmu.fatal:
+                    fmu.call("freeFMUstate", copy)
+            if not instance.fatal:
+                _phase("fmi2DeSerializeFMUstate of bytes that are no FMU state")
+                problems += _refusal_problems(instance, state, lambda: steps(instance, t), ahead,
+                                              messages, notes)
+    if not instance.fatal:
+        instance.call("freeFMUstate", state)
     return problems
+
+
+#: Bytes that are no serialized FMU state, for `_refusal_problems`.
+NOT_A_STATE = b"this is not a serialized FMU state \x00\xff\x7f"
+
+
+def _refusal_problems(instance, state, steps, ahead, messages, notes) -> list[str]:
+    """fmi2DeSerializeFMUstate (and fmi2SetFMUstate) of `NOT_A_STATE`: refused by an error
+    status or a logged error, not fmi2Fatal nor a crash; afterwards the valid `state` is
+    set and must still repeat `ahead`. The refusal's messages are expected, so their status
+    is lowered to ok (they stay in the report's messages)."""
+    n = len(messages)
+    status, junk = instance.call("deSerializeFMUstate", NOT_A_STATE)
+    how = f"fmi2DeSerializeFMUstate returned {STATUS[status]}"
+    if status == 0:
+        status, _ = instance.call("setFMUstate", junk)
+        how = f"fmi2DeSerializeFMUstate returned ok, fmi2SetFMUstate {STATUS[status]}"
+        if not instance.fatal:
+            instance.call("freeFMUstate", junk)
+    if instance.fatal:
+        return [f"capabilities: {len(NOT_A_STATE)} bytes that are no FMU state: {how}; refuse "
+                f"them with fmi2Error or a logged error, so that the instance stays usable"]
+    logged = [m for s, m in messages[n:] if s >= 3]
+    if not status and not logged:
+        return [f"capabilities: {len(NOT_A_STATE)} bytes that are no FMU state were accepted: "
+                f"{how} and no error was logged"]
+    messages[n:] = [(min(s, 0), m) for s, m in messages[n:]]
+    notes.append(f"bytes that are no FMU state are refused ({how}): "
+                 + (logged[0] if logged else "no message"))
+    if instance.call("setFMUstate", state)[0] or steps() != ahead:
+        return ["capabilities: after refusing bytes that are no FMU state, fmi2SetFMUstate of a "
+                "valid state does not repeat the steps taken from it"]
+    return []
 
 
 def _child_main() -> None:

@@ -98,6 +98,7 @@ def no_default_experiment(root):
 
 def serialize_without_get_state(root):
     root.find("CoSimulation").set("canSerializeFMUstate", "true")
+    root.find("CoSimulation").set("canGetAndSetFMUstate", "false")
 
 
 def no_execution_tool(root):
@@ -162,15 +163,52 @@ def test_a_start_value_the_binary_does_not_have_is_reported(fmu_dir, tmp_path):
                         "reports 16.7"]
 
 
-def test_a_dishonest_state_flag_is_reported(fmu_dir, tmp_path):
-    """pythonfmu's generic get/set state restores the variables, not the plant's state."""
-    def claim_state(root):
-        root.find("CoSimulation").set("canGetAndSetFMUstate", "true")
+#: The lines of a slave script that give it the project's FMU state (semiactive.fmi).
+STATE_LINES = ("    _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state\n",
+               "    _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)\n",
+               "    _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)\n")
 
-    broken = broken_copy(fmu_dir / "VehiclePlant.fmu", tmp_path / "VehiclePlant.fmu", claim_state)
+
+def script_copy(source: Path, target: Path, name: str, remove) -> Path:
+    """`source` with the lines `remove` deleted from its slave script resources/<name>.py."""
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == f"resources/{name}.py":
+                text = data.decode()
+                for line in remove:
+                    assert line in text, line
+                    text = text.replace(line, "")
+                data = text.encode()
+            zout.writestr(item, data)
+    return target
+
+
+def test_a_dishonest_state_flag_is_reported(fmu_dir, tmp_path):
+    """The flags claimed, but pythonfmu's generic get/set state: it saves the variables,
+    not the plant's state, and takes any de-serialized bytes."""
+    broken = script_copy(fmu_dir / "VehiclePlant.fmu", tmp_path / "VehiclePlant.fmu",
+                         "VehiclePlant", STATE_LINES[:1])
     problems = check_fmu(broken)
-    assert ("capabilities: after fmi2SetFMUstate the FMU does not repeat the steps taken from "
-            "that state") in problems, problems
+    for message in ("capabilities: after fmi2SetFMUstate the FMU does not repeat the steps taken "
+                    "from that state",
+                    "capabilities: a de-serialized FMU state in another instance does not repeat "
+                    "the steps taken from the original state",
+                    "capabilities: 38 bytes that are no FMU state were accepted: "
+                    "fmi2DeSerializeFMUstate returned ok, fmi2SetFMUstate ok and no error was logged"):
+        assert message in problems, problems
+
+
+def test_a_fatal_refusal_of_bytes_that_are_no_state_is_reported(fmu_dir, tmp_path):
+    """pythonfmu's generic serialization (JSON) turns garbage bytes into fmi2Fatal; the
+    checker reports it and does not crash on the dead instance."""
+    broken = script_copy(fmu_dir / "VehiclePlant.fmu", tmp_path / "VehiclePlant.fmu",
+                         "VehiclePlant", STATE_LINES)
+    problems = check_fmu(broken)
+    assert ("capabilities: 38 bytes that are no FMU state: fmi2DeSerializeFMUstate returned fatal; "
+            "refuse them with fmi2Error or a logged error, so that the instance stays usable") \
+        in problems, problems
+    assert not any("host process" in p for p in problems), problems
 
 
 def test_claimed_input_interpolation_is_exercised(fmu_dir, tmp_path):

@@ -102,8 +102,7 @@ class DiscreteController:
         return cls(**values)
 
 
-def linear_bilinear(F_cmd, v_s, c_passive, c_min: float, c_max: float, v_eps: float,
-                    out=None) -> np.ndarray:
+def linear_bilinear(F_cmd, v_s, c_passive, c_min: float, c_max: float, v_eps: float) -> np.ndarray:
     """Damping coefficients that realise passive damping plus a commanded force (Fig. 9).
 
     The desired force on the body is ``-c_passive * v_s + F_cmd``; a damper of
@@ -129,19 +128,28 @@ def linear_bilinear(F_cmd, v_s, c_passive, c_min: float, c_max: float, v_eps: fl
         Range of the damper [N s/m], 0 <= c_min <= c_max.
     v_eps : float
         Stroke velocity below which the division is regularised [m/s], > 0.
-    out : ndarray, shape (4,), optional
-        Array to write the result into.
 
     Returns
     -------
     ndarray, shape (4,)
         Coefficient commands c_cmd [N s/m], within [c_min, c_max].
     """
-    v_s = np.asarray(v_s, dtype=float)
-    c = np.multiply(F_cmd, v_s, out=out)
-    c /= np.maximum(v_s * v_s, v_eps * v_eps)
-    np.subtract(c_passive, c, out=c)
-    return np.clip(c, c_min, c_max, out=c)
+    return np.array(_converter(list(map(float, F_cmd)), list(map(float, v_s)),
+                               list(map(float, c_passive)), float(c_min), float(c_max), float(v_eps)))
+
+
+def _converter(F_cmd: list, v_s: list, c_passive: list, c_min: float, c_max: float,
+               v_eps: float) -> list:
+    """`linear_bilinear` on sequences of floats, returning a list: the runtime's step path
+    (four numbers are faster in plain Python than through numpy's per-call dispatch).
+    Same operations in the same order as the formula, so the same doubles."""
+    v_eps2 = v_eps * v_eps
+    c_cmd = []
+    for F, v, c in zip(F_cmd, v_s, c_passive):
+        vv = v * v
+        c -= F * v / (vv if vv > v_eps2 else v_eps2)
+        c_cmd.append(c_min if c < c_min else c_max if c > c_max else c)
+    return c_cmd
 
 
 class PassiveController:
@@ -154,16 +162,24 @@ class PassiveController:
     """
 
     def __init__(self, c_passive):
-        self._c = np.array(c_passive, dtype=float)
-        self._F = np.zeros(4)
+        self._c = [float(c) for c in c_passive]
+        self._F = [0.0] * 4
 
-    def output(self) -> tuple[np.ndarray, np.ndarray]:
+    def output(self) -> tuple[list, list]:
         """(c_cmd [N s/m], F_cmd [N]) for the current measurement."""
         return self._c, self._F
 
-    def step(self, a_z, v_s) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, a_z, v_s) -> tuple[list, list]:
         """The command for the next measurement: always the passive coefficients."""
         return self._c, self._F
+
+    def state(self) -> dict[str, np.ndarray]:
+        """The commands (copies); constant, but saved like `HinfRuntime.state`."""
+        return {"c": np.array(self._c, dtype=float), "F": np.array(self._F, dtype=float)}
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        """Back to a `state()` of a controller with the same parameters."""
+        self._c, self._F = state["c"].tolist(), state["F"].tolist()
 
 
 class HinfRuntime:
@@ -187,54 +203,65 @@ class HinfRuntime:
     def __init__(self, controller: DiscreteController, c_passive, c_min: float, c_max: float,
                  v_eps: float):
         self.controller = controller
-        self._A = np.ascontiguousarray(controller.A)
-        self._B = np.ascontiguousarray(controller.B)
-        self._C = np.ascontiguousarray(controller.C)
-        self._D = np.ascontiguousarray(controller.D)
-        self._c_passive = np.array(c_passive, dtype=float)
+        n = controller.order
+        # One product per step: [F_k, x_k+1] = [[C, D], [A, B]] @ [x_k, a_z,k].
+        self._M = np.ascontiguousarray(np.block([[controller.C, controller.D],
+                                                 [controller.A, controller.B]]))
+        self._w = np.zeros(n + 4)             # [x, a_z]
+        self._r = np.zeros(n + 4)             # [F, x_next]
+        self._n = n
+        self._c_passive = [float(c) for c in c_passive]
         self._c_min, self._c_max, self._v_eps = float(c_min), float(c_max), float(v_eps)
-        self.x = np.zeros(controller.order)
-        self._x_next = np.zeros(controller.order)
-        self._Bu = np.zeros(controller.order)
-        self._Du = np.zeros(4)
-        self._F = np.zeros(4)
-        self._c = self._c_passive.copy()
+        self.reset()
+
+    @property
+    def x(self) -> np.ndarray:
+        """The controller state (a view)."""
+        return self._w[:self._n]
 
     def reset(self) -> None:
         """Back to rest: zero state, zero force, passive damping."""
-        self.x[:] = 0.0
-        self._F[:] = 0.0
-        self._c[:] = self._c_passive
+        self._w[:] = 0.0
+        self._F = [0.0] * 4
+        self._c = list(self._c_passive)
 
-    def output(self) -> tuple[np.ndarray, np.ndarray]:
+    def state(self) -> dict[str, np.ndarray]:
+        """Everything the next step depends on, as copies: the work vector [x, a_z] and
+        the last command (c_cmd, F_cmd)."""
+        return {"w": self._w.copy(), "c": np.array(self._c, dtype=float),
+                "F": np.array(self._F, dtype=float)}
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        """Back to a `state()` of a runtime of the same design and parameters, bit for bit."""
+        self._w[:] = state["w"]
+        self._c, self._F = state["c"].tolist(), state["F"].tolist()
+
+    def output(self) -> tuple[list, list]:
         """(c_cmd [N s/m], F_cmd [N]) of the last step (the rest values before the first)."""
         return self._c, self._F
 
-    def step(self, a_z, v_s) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, a_z, v_s) -> tuple[list, list]:
         """Take the measurement of the current instant and return its command.
 
         Parameters
         ----------
-        a_z : array_like, shape (4,)
+        a_z : sequence of 4 float
             Body vertical accelerations above the wheels [m/s^2].
-        v_s : array_like, shape (4,)
+        v_s : sequence of 4 float
             Stroke velocities [m/s].
 
         Returns
         -------
-        c_cmd : ndarray, shape (4,)
-            Damping coefficient commands [N s/m].
-        F_cmd : ndarray, shape (4,)
+        c_cmd : list of 4 float
+            Damping coefficient commands [N s/m] (`linear_bilinear`).
+        F_cmd : list of 4 float
             The linear controller's force command [N].
-
-        Both arrays are the runtime's own buffers, overwritten by the next step.
         """
-        a_z = np.asarray(a_z, dtype=float)
-        np.dot(self._C, self.x, out=self._F)
-        self._F += np.dot(self._D, a_z, out=self._Du)
-        np.dot(self._A, self.x, out=self._x_next)
-        self._x_next += np.dot(self._B, a_z, out=self._Bu)
-        self.x, self._x_next = self._x_next, self.x
-        linear_bilinear(self._F, v_s, self._c_passive, self._c_min, self._c_max, self._v_eps,
-                        out=self._c)
+        n, w, r = self._n, self._w, self._r
+        w[n:] = a_z
+        np.dot(self._M, w, out=r)
+        w[:n] = r[4:]
+        self._F = r[:4].tolist()
+        self._c = _converter(self._F, v_s, self._c_passive, self._c_min, self._c_max,
+                             self._v_eps)
         return self._c, self._F

@@ -9,8 +9,9 @@ step the road heights, the steer angle and the clamped command are held (they co
 the co-simulation master at communication points); the linear part, lag states
 included, is discretised exactly (zero-order hold); the damper force enters as a
 first-order hold between its values at both ends of the step, the end value from one
-predictor-corrector pass. Matrices are built once, so a step is five small
-matrix-vector products.
+predictor-corrector pass. Matrices are built once, so a step is three small
+matrix-vector products (predictor, corrector, outputs) and two products of four
+numbers.
 """
 from __future__ import annotations
 
@@ -62,58 +63,73 @@ class DiscretePlant:
     p : PlantParams
     dt : float
         Step [s], the co-simulation communication step (1 ms).
+    outputs : sequence of str, optional
+        The outputs `y` holds, in this order (default: all of `PLANT_OUTPUT_NAMES`).
 
     Attributes
     ----------
     x : ndarray, shape (24,)
         The 20 vehicle states (`State`) and the four damping coefficients [N s/m].
     y : ndarray
-        Outputs `PLANT_OUTPUT_NAMES` at the current state.
+        The outputs at the current state.
     """
 
-    def __init__(self, p: PlantParams, dt: float):
-        self.p, self.dt = p, float(dt)
+    def __init__(self, p: PlantParams, dt: float, outputs=PLANT_OUTPUT_NAMES):
+        self.p, self.dt, self.outputs = p, float(dt), tuple(outputs)
         lin = vehicle_model(p)
         n, nx = N_STATES, N_PLANT_STATES
         w = damper_rate(p)
-        # Continuous augmented system: state (x, c); held inputs (z_r, delta_f, c_target);
-        # first-order-hold input F.
+        # Continuous augmented system: state (x, c); held inputs (z_r, c_target, delta_f);
+        # first-order-hold input F_d = -F, the damper forces c * v_s.
         A = np.zeros((nx, nx))
         A[:n, :n] = lin.A
         A[C_STATE, C_STATE] = -w * np.eye(4)
         B_hold = np.zeros((nx, 9))
         B_hold[:n, 0:4] = lin.B[:, Z_R_IN]
-        B_hold[:n, 4] = lin.B[:, DELTA_IN]
-        B_hold[C_STATE, 5:9] = w * np.eye(4)
-        B_F = np.zeros((nx, 4))
-        B_F[:n] = lin.B[:, F_IN]
-        # expm of [[A, B_hold, B_F, 0], [0, 0, 0, 0], [0, 0, 0, I/dt], [0, 0, 0, 0]] * dt
+        B_hold[C_STATE, 4:8] = w * np.eye(4)
+        B_hold[:n, 8] = lin.B[:, DELTA_IN]
+        B_Fd = np.zeros((nx, 4))
+        B_Fd[:n] = -lin.B[:, F_IN]
+        # expm of [[A, B_hold, B_Fd, 0], [0, 0, 0, 0], [0, 0, 0, I/dt], [0, 0, 0, 0]] * dt
         # gives Phi, the ZOH input matrices and the two FOH matrices (Gamma0, Gamma1).
         m = 9 + 4 + 4
         M = np.zeros((nx + m, nx + m))
         M[:nx, :nx] = A
         M[:nx, nx:nx + 9] = B_hold
-        M[:nx, nx + 9:nx + 13] = B_F
+        M[:nx, nx + 9:nx + 13] = B_Fd
         M[nx + 9:nx + 13, nx + 13:] = np.eye(4) / self.dt
         E = expm(M * self.dt)
-        # One matrix for the predictor: x_pred = step @ [x, z_r, delta_f, c_target, F_start].
-        self._step = np.ascontiguousarray(E[:nx, :nx + 13])
-        self._gamma1 = np.ascontiguousarray(E[:nx, nx + 13:])
-        self._v_s = np.zeros((4, nx))
-        self._v_s[:, :n] = lin.C[V_S_OUT]
-        # One matrix for the outputs: y = out @ [x, z_r, delta_f, c_target, F_end]; the
-        # vehicle's outputs, then the damper forces F_d = -F and the coefficients c.
+        # The work vector w = [x, z_r, c_target, delta_f, F_d, dF_d]: the state, the held
+        # inputs, the damper forces at the current state (the start of the next step's
+        # first-order hold) and the predicted change of F_d over the step.
+        # One matrix maps it to the state at the end of the step and the stroke
+        # velocities there: [x+, v_s+] = step @ w; without the dF_d columns it is the
+        # predictor.
+        v_s = np.zeros((4, nx))
+        v_s[:, :n] = lin.C[V_S_OUT]
+        phi = E[:nx, :nx + 17]                 # [Phi, ZOH inputs, Gamma0, Gamma1]
+        self._step = np.ascontiguousarray(np.vstack([phi, v_s @ phi]))
+        self._predictor = np.ascontiguousarray(self._step[:, :nx + 13])   # without dF_d
+        self._v_s = v_s
+        # The outputs from the work vector at the end of the step: the vehicle's, the
+        # damper forces F_d and the coefficients c.
         n_y = len(OUTPUT_NAMES)
-        self._out = np.zeros((len(PLANT_OUTPUT_NAMES), nx + 13))
-        self._out[:n_y, :n] = lin.C
-        self._out[:n_y, nx:nx + 4] = lin.D[:, Z_R_IN]        # tire deflections see the road
-        self._out[:n_y, nx + 9:] = lin.D[:, F_IN]
-        self._out[n_y:n_y + 4, nx + 9:] = -np.eye(4)
-        self._out[n_y + 4:, C_STATE] = np.eye(4)
+        out = np.zeros((len(PLANT_OUTPUT_NAMES), nx + 17))
+        out[:n_y, :n] = lin.C
+        out[:n_y, nx:nx + 4] = lin.D[:, Z_R_IN]        # tire deflections see the road
+        out[:n_y, nx + 9:nx + 13] = -lin.D[:, F_IN]
+        out[n_y:n_y + 4, nx + 9:nx + 13] = np.eye(4)
+        out[n_y + 4:, C_STATE] = np.eye(4)
+        self._out = np.ascontiguousarray(out[[PLANT_OUTPUT_INDEX[name] for name in self.outputs]])
         self._c_min, self._c_max = p.damper.c_min, p.damper.c_max
-        # Work vector [x, z_r, delta_f, c_target, F]: F is the damper force on the body at
-        # the current state, the start value of the next step's first-order hold.
-        self._w = np.zeros(nx + 13)
+        self._w = np.zeros(nx + 17)
+        self._r = np.zeros(nx + 4)             # [x+, v_s+]
+        # Views, made once (the step path writes through them).
+        self._held = self._w[nx:nx + 9]
+        self._F_d, self._dF_d = self._w[nx + 9:nx + 13], self._w[nx + 13:]
+        self._w_predictor = self._w[:nx + 13]
+        self._x, self._c, self._v = self._r[:nx], self._r[C_STATE], self._r[nx:]
+        self.y = np.zeros(len(self.outputs))
         self.reset()
 
     def reset(self, damping=None) -> None:
@@ -122,15 +138,32 @@ class DiscretePlant:
         c = np.clip(np.asarray(self.p.damper.passive if damping is None else damping, float),
                     self._c_min, self._c_max)
         self._w[C_STATE] = c
-        self._w[N_PLANT_STATES + 5:N_PLANT_STATES + 9] = c
+        self._held[4:8] = c
         self._update_outputs()
 
     def with_step(self, dt: float) -> "DiscretePlant":
         """The same plant, in its current state, discretised for another step ``dt``."""
-        other = DiscretePlant(self.p, dt)
+        other = DiscretePlant(self.p, dt, self.outputs)
         other._w[:] = self._w
         other._update_outputs()
         return other
+
+    def state(self) -> dict[str, np.ndarray]:
+        """Everything a step depends on, as copies: the work vector (state, held inputs,
+        damper forces), the outputs and the step the matrices are built for."""
+        return {"w": self._w.copy(), "y": self.y.copy(), "dt": np.array(self.dt)}
+
+    def restore(self, state: dict[str, np.ndarray]) -> "DiscretePlant":
+        """This plant back in `state` (from `state()` of a plant with the same parameters
+        and outputs); if it was taken at another step, a new plant discretised for that
+        step, in that state. Bit for bit: nothing is recomputed."""
+        dt = float(state["dt"])
+        if not 0.0 < dt < np.inf:
+            raise ValueError(f"its step dt = {dt!r} s is not allowed: finite and > 0")
+        plant = self if dt == self.dt else DiscretePlant(self.p, dt, self.outputs)
+        plant._w[:] = state["w"]          # in place: the step path holds views of _w and y
+        plant.y[:] = state["y"]
+        return plant
 
     @property
     def x(self) -> np.ndarray:
@@ -139,17 +172,25 @@ class DiscretePlant:
     def step(self, z_r, c_cmd, delta_f: float = 0.0) -> None:
         """Advance by one step with inputs held: road heights z_r [m] (4), coefficient
         commands c_cmd [N s/m] (4, clamped to [c_min, c_max] here), steer delta_f [rad]."""
-        nx, w = N_PLANT_STATES, self._w
-        w[nx:nx + 4] = z_r
-        w[nx + 4] = delta_f
-        np.clip(c_cmd, self._c_min, self._c_max, out=w[nx + 5:nx + 9])
-        x_pred = self._step @ w
-        F_pred = -x_pred[C_STATE] * (self._v_s @ x_pred)
-        F_pred -= w[nx + 9:]
-        w[:nx] = x_pred + self._gamma1 @ F_pred
-        self._update_outputs()
+        lo, hi = self._c_min, self._c_max
+        held = list(z_r)
+        for c in c_cmd:
+            held.append(lo if c < lo else hi if c > hi else c)
+        held.append(delta_f)
+        self._held[:] = held
+        # Predictor (F_d held), the damper forces it gives at the end of the step, and
+        # the corrected step with F_d rising linearly to them.
+        w, r, dF_d = self._w, self._r, self._dF_d
+        np.dot(self._predictor, self._w_predictor, out=r)
+        np.multiply(self._c, self._v, out=dF_d)
+        dF_d -= self._F_d
+        np.dot(self._step, w, out=r)
+        w[:N_PLANT_STATES] = self._x
+        np.multiply(self._c, self._v, out=self._F_d)
+        np.dot(self._out, w, out=self.y)
 
     def _update_outputs(self) -> None:
-        w, nx = self._w, N_PLANT_STATES
-        w[nx + 9:] = -w[C_STATE] * (self._v_s @ w[:nx])
-        self.y = self._out @ w
+        """F_d and the outputs from the state (after a reset or a change of step)."""
+        w = self._w
+        self._F_d[:] = w[C_STATE] * (self._v_s @ w[:N_PLANT_STATES])
+        np.dot(self._out, w, out=self.y)
