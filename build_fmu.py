@@ -4,6 +4,9 @@ Each FMU carries the model package ``semiactive`` in its resources, so it runs i
 host whose Python has numpy and scipy (docs/fmus.md). HinfController.fmu also carries
 its H-infinity designs as data (``resources/controllers/*.npz``), synthesised here and
 cached by their inputs (``--cache``), so the FMU needs neither slycot nor control.
+With all three FMUs in the output directory, the closed loop of the paper's main
+scenario is written next to them as ``SemiActiveSuspension.ssp`` and
+``OspSystemStructure.xml`` (harness/structure.py, docs/interoperability.md).
 """
 from __future__ import annotations
 
@@ -54,7 +57,8 @@ def _controller_designs(dest: Path, cache: Path) -> Path:
 
 
 def build(out: Path, names=tuple(FMUS), cache: Path = DEFAULT_CACHE) -> list[Path]:
-    """Build the named FMUs into ``out``; returns their paths."""
+    """Build the named FMUs into ``out``; returns their paths. Once all of them are in
+    ``out``, also writes the system structure files there (`_write_structures`)."""
     out.mkdir(parents=True, exist_ok=True)
     if str(SOURCES) not in sys.path:
         sys.path.insert(0, str(SOURCES))
@@ -67,7 +71,20 @@ def build(out: Path, names=tuple(FMUS), cache: Path = DEFAULT_CACHE) -> list[Pat
                                         project_files=[package, *extra], **OPTIONS.get(name, {}))
             log.info("built %s", path)
             built.append(Path(path))
+    if all((out / f"{name}.fmu").is_file() for name in FMUS):
+        _write_structures(out)
     return built
+
+
+def _write_structures(out: Path) -> None:
+    """The closed loop of the paper's main scenario as ``SemiActiveSuspension.ssp`` and
+    ``OspSystemStructure.xml`` next to the FMUs (harness/structure.py)."""
+    if str(HERE) not in sys.path:
+        sys.path.insert(0, str(HERE))
+    from harness import structure
+
+    for path in structure.write_structures(out):
+        log.info("wrote %s", path)
 
 
 def main(argv=None) -> int:

@@ -10,6 +10,7 @@ from pathlib import Path
 from .config import ConfigError
 from .fmu import FmuError
 from .scenario import DESIGNS, Scenario, parse_override
+from .system import SCHEMES
 
 log = logging.getLogger(__name__)
 DEFAULT_FMUS = Path("build/fmus")
@@ -21,6 +22,8 @@ examples:
   python -m harness run --road antiphase --design passive --duration 5 --out /tmp/run
   python -m harness run scenarios/paper_coordinate.toml --set plant.K_f=30000 \\
       --set record.every=10 --out /tmp/stiff
+  python -m harness run --system build/fmus/SemiActiveSuspension.ssp --duration 5 --out /tmp/ssp
+  python -m harness run --system build/fmus/OspSystemStructure.xml --scheme jacobi --out /tmp/osp
   python -m harness compare --out results --duration 20
   python -m harness bench --repeat 5
   python -m harness check build/fmus/*.fmu
@@ -33,13 +36,13 @@ def _run(args) -> int:
 
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario.from_data({}, "defaults")
     overrides = dict(parse_override(text) for text in args.set)
-    for key, value in (("road.phase", args.road), ("design", args.design), ("speed", args.speed),
-                       ("duration", args.duration), ("road.seed", args.seed)):
+    for key, value in (("system", args.system), ("road.phase", args.road), ("design", args.design),
+                       ("speed", args.speed), ("duration", args.duration), ("road.seed", args.seed)):
         if value is not None:
             overrides[key] = value
     if overrides:
         scenario = scenario.with_overrides(overrides)
-    result = runner.run(scenario, args.fmus, progress=True)
+    result = runner.run(scenario, args.fmus, progress=True, scheme=args.scheme)
     values = runner.write_outputs(result, scenario, args.out)
     print(f"{args.out}/timeseries.csv, {args.out}/metrics.json")
     print(json.dumps({k: values[k] for k in ("az_wk_rms", "ay_wd_rms", "az_rms", "ay_rms",
@@ -78,6 +81,12 @@ def parser() -> argparse.ArgumentParser:
                          epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("scenario", nargs="?", type=Path, metavar="SCENARIO.toml",
                      help="scenario file (default: the built-in defaults, docs/cosimulation.md)")
+    run.add_argument("--system", metavar="PATH",
+                     help="system: a name of harness/systems, or an SSP archive (.ssp) or "
+                          "OspSystemStructure.xml whose components, connections, parameter values, "
+                          "step and stop time are the run's defaults (system; the FMUs are the file's)")
+    run.add_argument("--scheme", choices=SCHEMES,
+                     help="coupling scheme instead of the system's (jacobi: libcosim's and fmpy's order)")
     run.add_argument("--road", choices=("coordinate", "antiphase"), help="road phase (road.phase)")
     run.add_argument("--design", choices=DESIGNS, help="controller design (design)")
     run.add_argument("--speed", type=float, metavar="M_S", help="forward speed [m/s] (speed)")

@@ -1,6 +1,7 @@
 """Running a scenario: the co-simulation, its monolithic reference, and the run's files."""
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import tempfile
@@ -19,7 +20,9 @@ from semiactive.road import RoadInput, RoadProfile
 
 from .master import simulate, step_count
 from .results import METRIC_SIGNALS, Result, metrics, write_csv
+from . import structure
 from .scenario import Scenario
+from .structure import is_structure_file
 from .system import System, load_system
 
 log = logging.getLogger(__name__)
@@ -42,15 +45,29 @@ def _record(scenario: Scenario):
     return "all" if scenario.record == "all" else tuple(dict.fromkeys((*scenario.record, *METRIC_SIGNALS)))
 
 
+@contextlib.contextmanager
+def _system_and_fmus(scenario: Scenario, fmu_dir):
+    """The scenario's system and the directory its FMU paths are relative to: ``fmu_dir``
+    for a shipped system; for a system structure file (harness/structure.py) its own
+    FMUs (an SSP's extracted for the duration of the ``with``)."""
+    if is_structure_file(scenario.system):
+        st = structure.read(scenario.system)
+        with structure.fmu_directory(st) as directory:
+            yield st.system, directory
+    else:
+        yield resolve_system(scenario, fmu_dir), fmu_dir
+
+
 def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None = None) -> Result:
     """Co-simulate the scenario with the FMUs in ``fmu_dir`` (see `harness.master.simulate`);
-    ``scheme`` replaces the system's coupling scheme."""
-    system = resolve_system(scenario, fmu_dir)
-    if scheme is not None:
-        system = replace(system, scheme=scheme)
-    return simulate(system, fmu_dir, scenario.duration, step=scenario.step,
-                    parameters=scenario.parameters(system), record=_record(scenario),
-                    events=scenario.events, progress=progress)
+    ``scheme`` replaces the system's coupling scheme. A scenario whose system is a system
+    structure file runs that file's FMUs (``fmu_dir`` is not used)."""
+    with _system_and_fmus(scenario, fmu_dir) as (system, directory):
+        if scheme is not None:
+            system = replace(system, scheme=scheme)
+        return simulate(system, directory, scenario.duration, step=scenario.step,
+                        parameters=scenario.parameters(system), record=_record(scenario),
+                        events=scenario.events, progress=progress)
 
 
 def _controller(scenario: Scenario, fmu_dir):

@@ -74,9 +74,19 @@ class Scenario:
 
     @classmethod
     def from_data(cls, data: dict, source: str) -> "Scenario":
-        """Check a scenario's content; errors name ``source``, the key and what is allowed."""
+        """Check a scenario's content; errors name ``source``, the key and what is allowed.
+
+        With ``system`` a system structure file (an SSP archive or an
+        OspSystemStructure.xml, harness/structure.py), the file's values (parameters,
+        step, stop time) are the defaults the other keys of ``data`` override.
+        """
         top = Table(source, data)
         top.only(_TOP)
+        system = _system(top)
+        if system not in available_systems():
+            from . import structure
+            others = {key: value for key, value in data.items() if key != "system"}
+            top = Table(source, _merge(structure.read(system).scenario_data(), others))
         road = top.table("road")
         road.only(_ROAD)
         plant = top.table("plant")
@@ -108,7 +118,7 @@ class Scenario:
         return cls(
             source=source, data=data,
             description=top.string("description", ""),
-            system=top.string("system", cls.system, available_systems()),
+            system=system,
             design=top.string("design", cls.design, DESIGNS),
             speed=top.number("speed", cls.speed, minimum=0.0, strict=True),
             duration=duration,
@@ -179,6 +189,36 @@ class Scenario:
                                   f"which system {system.name!r} does not have", "passive")
             values["plant"].update(zip(("c_cmd1", "c_cmd2", "c_cmd3", "c_cmd4"), d.passive))
         return {name: values[name] for name in system.names}
+
+
+def _system(top: Table) -> str:
+    """The ``system`` key: a shipped system's name, or the path of a system structure file
+    (``.ssp`` or ``.xml``, relative to the working directory), which must exist."""
+    from .structure import is_structure_file
+
+    value = top.data.get("system", Scenario.system)
+    allowed = (f"a system of harness/systems ({', '.join(available_systems())}) or the path of an "
+               "SSP archive (.ssp) or OspSystemStructure.xml (.xml)")
+    if not isinstance(value, str):
+        raise top.error("system", f"{value!r} has the wrong type", allowed)
+    if value in available_systems():
+        return value
+    if not is_structure_file(value):
+        raise top.error("system", f"{value!r} is not allowed", allowed)
+    if not Path(value).is_file():
+        raise top.error("system", f"no file {value!r}", allowed)
+    return value
+
+
+def _merge(base: dict, data: dict) -> dict:
+    """``base`` with the keys of ``data`` replacing its own, table by table."""
+    out = copy.deepcopy(base)
+    for key, value in data.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
 
 
 def parse_override(text: str) -> tuple[str, object]:
