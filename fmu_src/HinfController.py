@@ -73,27 +73,31 @@ class HinfController(Fmi2Slave):
         self.table = VariableTable(self, VARIABLES)
         self.inputs = self.table.group("input")
         self.outputs = self.table.group("output")
-        self.controller = None                 # built at exitInitializationMode
+        self.controller = None                 # built by start()
 
     get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
+    exit_initialization_mode = fmi.exit_initialization_mode
     _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
     _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
     _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
 
     def runtime_state(self):
         """The controller's internal state for `fmi.get_fmu_state` ({} before initialization)."""
-        return self.controller.state() if self.controller is not None else {}
+        return self.controller.state() if self.table.frozen and self.controller is not None else {}
 
     def restore_runtime(self, state):
-        if self.controller is not None:
+        if self.table.frozen and self.controller is not None:
             self.controller.restore(state)
 
-    def exit_initialization_mode(self):
+    def start(self):
+        """The controller of the current parameters at rest, its command published
+        (`VariableTable`); the parameters' problems."""
         t = self.table
         folder = Path(self.resources or ".") / CONTROLLER_DIR
         available = {p.stem for p in folder.glob("*.npz")}
-        if not t.freeze(parameter_problems({v.name: t[v.name] for v in VARIABLES}, available)):
-            return
+        problems = parameter_problems({v.name: t[v.name] for v in VARIABLES}, available)
+        if problems:
+            return problems
         c_passive = (t["C_f"], t["C_f"], t["C_r"], t["C_r"])
         if t["design"] == "passive":
             self.controller = PassiveController(c_passive)
@@ -101,6 +105,7 @@ class HinfController(Fmi2Slave):
             design = DiscreteController.load(folder / f"{t['design']}.npz")
             self.controller = HinfRuntime(design, c_passive, t["c_min"], t["c_max"], t["v_eps"])
         self._publish(self.controller.output())
+        return []
 
     def do_step(self, current_time, step_size):
         if self.table.step_refusal(current_time, self.inputs):

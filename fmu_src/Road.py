@@ -31,18 +31,19 @@ class Road(Fmi2Slave):
         super().__init__(**kwargs)
         self.table = VariableTable(self, VARIABLES)
         self.outputs = self.table.group("output")
-        self.road = None                       # built at exitInitializationMode
+        self.road = None                       # built by start()
         self.start_time = 0.0
 
     get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
+    exit_initialization_mode = fmi.exit_initialization_mode
     _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
     _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
     _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
 
     def runtime_state(self):
         """For `fmi.get_fmu_state`: the road is a function of time and the parameters, and
-        its heights are outputs in the table; only the start time is kept (used at
-        exitInitializationMode)."""
+        its heights are outputs in the table; only the start time is kept (used by
+        start())."""
         return {"start_time": np.array(self.start_time, dtype=float)}
 
     def restore_runtime(self, state):
@@ -50,17 +51,19 @@ class Road(Fmi2Slave):
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
         self.start_time = start_time
+        self.table.stale = True                # the initial heights are those of the start time
 
-    def exit_initialization_mode(self):
+    def start(self):
+        """The road of the current parameters, its heights at the start time published
+        (`VariableTable`); the parameters' problems."""
         t = self.table
         try:
             profile = RoadProfile.iso8608(t["road_class"], seed=t["seed"])
             self.road = RoadInput(profile, t["V"], t["wheelbase"], t["phase"], t["fade_in"])
         except ValueError as error:      # the message names the parameter, value and range
-            t.freeze([str(error)])
-            return
-        t.freeze([])
+            return [str(error)]
         self._publish(self.start_time)
+        return []
 
     def terminate(self):
         self.road = None        # the profile is 15 MB: free it now, not at the next GC

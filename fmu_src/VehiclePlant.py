@@ -42,26 +42,31 @@ class VehiclePlant(Fmi2Slave):
         self.table = VariableTable(self, VARIABLES)
         self.inputs = self.table.group("input")
         self.outputs = self.table.group("output")
-        self.plant = None                      # built at exitInitializationMode
+        self.plant = None                      # built by start()
 
     get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
+    exit_initialization_mode = fmi.exit_initialization_mode
     _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
     _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
     _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
 
     def runtime_state(self):
         """The plant's internal state for `fmi.get_fmu_state` ({} before initialization)."""
-        return self.plant.state() if self.plant is not None else {}
+        return self.plant.state() if self.table.frozen and self.plant is not None else {}
 
     def restore_runtime(self, state):
-        if self.plant is not None:
+        if self.table.frozen and self.plant is not None:
             self.plant = self.plant.restore(state)
 
-    def exit_initialization_mode(self):
+    def start(self):
+        """The plant of the current parameters at its static equilibrium, its outputs
+        published (`VariableTable`); the parameters' problems."""
         params = PlantParams().with_values(**{name: self.table[name] for name in FLAT_FIELDS})
-        if self.table.freeze(check_plant_params(params)):
+        problems = check_plant_params(params)
+        if not problems:
             self.plant = DiscretePlant(params, STEP, OUTPUTS)
             self._publish()
+        return problems
 
     def do_step(self, current_time, step_size):
         if self.table.step_refusal(current_time, self.inputs):

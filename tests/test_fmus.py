@@ -25,6 +25,31 @@ def started(fmu_dir, name, params=None, instance=None):
     return slave
 
 
+def test_outputs_in_initialization_mode_are_those_of_the_current_parameters(fmu_dir):
+    # FMI 2.0 InitialUnknowns: a host may read the outputs before exitInitializationMode
+    # (fmpy's container FMU does, to propagate them); they follow parameter changes.
+    def initial(name, params, outputs, start_time=0.0):
+        with Slave(fmu_dir / f"{name}.fmu", name.lower()) as slave:
+            slave.instantiate(start_time)
+            slave.enter_initialization()
+            slave.set_start_values(params[0])
+            first = slave.fmu.getReal(slave.vr(*outputs))
+            slave.set_start_values(params[1])
+            second = slave.fmu.getReal(slave.vr(*outputs))
+            slave.exit_initialization()
+            assert slave.fmu.getReal(slave.vr(*outputs)) == second
+        return first, second
+
+    assert initial("VehiclePlant", ({"C_f": 2500.0}, {"C_f": 3100.0}), ["c_1", "c_2", "c_3"]) == \
+        ([2500.0, 2500.0, 1300.0], [3100.0, 3100.0, 1300.0])
+    # The road's heights at the start time, after the fade-in (10 m at 16.7 m/s).
+    t0 = 5.0
+    first, second = initial("Road", ({"seed": 1}, {"seed": 2}), ["z_r1", "z_r3"], t0)
+    for seed, heights in ((1, first), (2, second)):
+        road = RoadInput(RoadProfile.iso8608("C", seed=seed), 16.7)
+        assert heights == [road.heights(t0)[0], road.heights(t0)[2]] and heights[0] != 0.0
+
+
 @pytest.mark.parametrize("name", FMU_NAMES)
 def test_fmpy_validation_finds_no_problem(fmu_dir, name):
     assert validate_fmu(str(fmu_dir / f"{name}.fmu")) == []

@@ -138,34 +138,15 @@ def _drive_simulate_ssp(path: str, align: bool):
     return names, np.column_stack([result[n][:N] for n in names])
 
 
-def _drive_container(path: str, structure_file: str, align: bool):
-    """fmpy.simulate_fmu on the container FMU; with ``align``, initialised here and the
-    connections propagated once through the container's inputs after
-    fmi2ExitInitializationMode, as the harness does (the container propagates them in
-    initialization mode, where the project's FMUs still show their start values)."""
-    import shutil
-
-    from fmpy import extract, read_model_description, simulate_fmu
-    from fmpy.fmi2 import FMU2Slave
-
-    from harness import structure
+def _drive_container(path: str):
+    """fmpy.simulate_fmu on the container FMU, as a user would run it. The container
+    propagates its connections in initialization mode, where the project's FMUs already
+    show the outputs of their parameters (docs/fmus.md), so nothing needs aligning."""
+    from fmpy import read_model_description, simulate_fmu
 
     md = read_model_description(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
     outputs = [v.name for v in md.modelVariables if v.causality == "output"]
-    unzip = extract(path)
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="SemiActiveSuspension")
-    fmu.instantiate()
-    fmu.setupExperiment(startTime=0.0, stopTime=DURATION)
-    fmu.enterInitializationMode()
-    fmu.exitInitializationMode()
-    if align:
-        for c in structure.read(structure_file).system.connections:
-            fmu.setReal([vr[c.destination]], fmu.getReal([vr[c.source]]))
-    result = simulate_fmu(path, stop_time=DURATION, output_interval=STEP, output=outputs, fmu_instance=fmu,
-                          model_description=md, initialize=False)
-    shutil.rmtree(unzip, ignore_errors=True)
+    result = simulate_fmu(path, stop_time=DURATION, output_interval=STEP, output=outputs)
     return outputs, np.column_stack([result[n][1:N + 1] for n in outputs])
 
 
@@ -182,7 +163,7 @@ def main(argv) -> int:
     elif tool == "simulate_ssp":
         names, values = _drive_simulate_ssp(args[0], args[1] == "align")
     elif tool == "container":
-        names, values = _drive_container(args[0], args[1], args[2] == "align")
+        names, values = _drive_container(args[0])
     else:
         raise SystemExit(f"unknown tool {tool}")
     np.savez(out, names=np.array(names), values=values,
@@ -406,14 +387,10 @@ def test_fmpy_container_fmu(fmu_dir, files, jacobi, outputs, tmp_path):
                                           fmu_dir, stop=DURATION)
     from fmpy.validation import validate_fmu
     assert validate_fmu(str(path)) == []
-    values, trace = run_tool(tmp_path, "container", path, files["osp"], "align")
+    values, trace = run_tool(tmp_path, "container", path)
     assert_all_outputs(values, outputs)
     # The container passes fmpy's t_k = k * fl(0.001) and its own fixed step fl(0.001):
     # the same doubles as the harness, so the results are the same bit for bit.
     _times(trace, K * STEP, np.full(N, STEP))
     for name, x in values.items():
         np.testing.assert_array_equal(x, jacobi[name][1:], err_msg=name)
-    # Unaligned (the container propagates in initialization mode, where the FMUs still
-    # show their start values): the plant's first step has c_cmd = 0.
-    raw, _ = run_tool(tmp_path, "container", path, files["osp"], "raw")
-    assert raw["plant.c_1"][0] != jacobi["plant.c_1"][1]

@@ -91,8 +91,11 @@ _STATE_KINDS = {"real": (Real, np.float64), "integer": (Integer, np.int64),
 class VariableTable:
     """The values of a slave's variables in one list indexed by value reference.
 
-    Parameters may be set only before ``freeze()`` (exitInitializationMode); outputs
-    never by the master.
+    Parameters may be set only before `exit_initialization` (exitInitializationMode);
+    outputs never by the master. Until then the outputs are those of the current
+    parameters (FMI 2.0 InitialUnknowns): the first fmi2GetReal after a parameter changed
+    has the slave's ``start()`` build its runtime objects and publish their initial
+    outputs; ``start()`` returns the parameters' problems, [] if they are usable.
     """
 
     def __init__(self, slave, variables: tuple[Variable, ...]):
@@ -101,6 +104,8 @@ class VariableTable:
         self.values = [v.start for v in variables]
         self.index = {v.name: i for i, v in enumerate(variables)}
         self.frozen = False
+        self.stale = True          # the outputs are not yet those of the current parameters
+        self.problems: list[str] = []   # what start() found wrong with the parameters
         self.refusal = ""          # why the parameters were refused, '' if they were accepted
         self.state_refusal = ""    # why the last fmi2SetFMUstate was refused, '' if it was not
         self.kinds = {kind: [i for i, v in enumerate(variables) if _pythonfmu_type(v.start) is cls]
@@ -139,6 +144,7 @@ class VariableTable:
                            Fmi2Status.error)
             return
         self.values[vr] = value
+        self.stale = self.stale or var.causality == "parameter"
 
     def _not_real(self, vrs) -> bool:
         wrong = sorted(set(vrs) - self.real)
@@ -149,6 +155,8 @@ class VariableTable:
     def get_real(self, vrs) -> list[float]:
         if not self.real.issuperset(vrs) and self._not_real(vrs):
             return [math.nan] * len(vrs)
+        if self.stale and not self.frozen:
+            self.initial_outputs()
         v = self.values
         return [v[vr] for vr in vrs]
 
@@ -171,14 +179,20 @@ class VariableTable:
                 return f"input {self.variables[vr].name} = {value!r} is not allowed: a finite number"
         return ""
 
-    def freeze(self, problems: list[str]) -> bool:
-        """End initialization: parameters become fixed. Problems, if any, are logged as
-        fmi2Error messages and refuse every later step. True if the parameters are usable."""
+    def initial_outputs(self) -> None:
+        """The outputs of the current parameters (``slave.start()``), if not yet computed."""
+        if self.stale:
+            self.problems = self.slave.start()
+            self.stale = False
+
+    def exit_initialization(self) -> None:
+        """End initialization: parameters become fixed. Their problems, if any, are logged
+        as fmi2Error messages and refuse every later step."""
+        self.initial_outputs()
         self.frozen = True
-        for problem in problems:
+        for problem in self.problems:
             self.slave.log(problem, Fmi2Status.error)
-        self.refusal = "; ".join(problems)
-        return not problems
+        self.refusal = "; ".join(self.problems)
 
     def step_refusal(self, time: float, inputs: slice | None = None) -> str:
         """Why the step starting at ``time`` must be refused ('' if it may run); logged."""
@@ -205,6 +219,7 @@ class VariableTable:
             for vr, value in zip(vrs, state[kind].tolist()):
                 self.values[vr] = value
         self.frozen = bool(state["initialized"])
+        self.stale = not self.frozen       # before initialization: outputs from start() again
         self.refusal = str(state["refusal"])
         self.state_refusal = str(state["state_refusal"])
 
@@ -241,6 +256,11 @@ class VariableTable:
 
 # Methods every slave shares, assigned in its class body (``get_real = fmi.get_real``):
 # pythonfmu finds a slave class only if it derives from Fmi2Slave directly, so no mixin.
+
+def exit_initialization_mode(slave) -> None:
+    """``Fmi2Slave.exit_initialization_mode``: `VariableTable.exit_initialization`."""
+    slave.table.exit_initialization()
+
 
 def get_real(slave, vrs) -> list[float]:
     """``Fmi2Slave.get_real`` on the slave's `VariableTable` (``slave.table``)."""
