@@ -204,11 +204,12 @@ class HinfRuntime:
                  v_eps: float):
         self.controller = controller
         n = controller.order
-        # One product per step: [F_k, x_k+1] = [[C, D], [A, B]] @ [x_k, a_z,k].
-        self._M = np.ascontiguousarray(np.block([[controller.C, controller.D],
-                                                 [controller.A, controller.B]]))
+        # One product per step: [x_k+1, F_k] = [[A, B], [C, D]] @ [x_k, a_z,k], into a
+        # second vector of the same layout; the two swap roles every step.
+        self._M = np.ascontiguousarray(np.block([[controller.A, controller.B],
+                                                 [controller.C, controller.D]]))
         self._w = np.zeros(n + 4)             # [x, a_z]
-        self._r = np.zeros(n + 4)             # [F, x_next]
+        self._r = np.zeros(n + 4)             # [x_next, F]
         self._n = n
         self._c_passive = [float(c) for c in c_passive]
         self._c_min, self._c_max, self._v_eps = float(c_min), float(c_max), float(v_eps)
@@ -260,8 +261,8 @@ class HinfRuntime:
         n, w, r = self._n, self._w, self._r
         w[n:] = a_z
         np.dot(self._M, w, out=r)
-        w[:n] = r[4:]
-        self._F = r[:4].tolist()
+        self._F = r[n:].tolist()
+        self._w, self._r = r, w               # r[:n] is the state now; r[n:] gets a_z next
         self._c = _converter(self._F, v_s, self._c_passive, self._c_min, self._c_max,
                              self._v_eps)
         return self._c, self._F

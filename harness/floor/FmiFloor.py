@@ -1,0 +1,38 @@
+"""FmiFloor.fmu: a pythonfmu slave that does nothing, to time the FMI calls themselves.
+
+``python -m harness bench`` builds it and makes the closed loop's eight calls per step
+on it (docs/performance.md): what a step costs before any model code runs. Its
+get/set are as lean as the project's slaves' (`semiactive.fmi.VariableTable`).
+"""
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+N_INPUTS, N_OUTPUTS = 8, 23     # the most any of the closed loop's calls moves
+
+
+class FmiFloor(Fmi2Slave):
+    """Real inputs u0.., outputs y0..; doStep returns at once."""
+
+    description = "Does nothing: the cost of FMI calls into a pythonfmu FMU"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.values = [0.0] * (N_INPUTS + N_OUTPUTS)
+        for i in range(N_INPUTS + N_OUTPUTS):
+            output = i >= N_INPUTS
+            self.register_variable(Real(
+                f"y{i - N_INPUTS}" if output else f"u{i}",
+                causality=Fmi2Causality.output if output else Fmi2Causality.input,
+                getter=lambda i=i: self.values[i],
+                setter=None if output else lambda value, i=i: self.values.__setitem__(i, value)))
+
+    def get_real(self, vrs):
+        v = self.values
+        return [v[vr] for vr in vrs]
+
+    def set_real(self, vrs, values):
+        v = self.values
+        for vr, value in zip(vrs, values):
+            v[vr] = value
+
+    def do_step(self, current_time, step_size):
+        return True
