@@ -19,6 +19,10 @@ layers of checks (docs/interoperability.md lists every rule):
    instances at once, get/set and serialize FMU state -- bit for bit, also in the other
    instance, and bytes that are no state refused without fmi2Fatal --, memory callbacks).
 
+System structure files (an SSP archive ``.ssp``, an ``OspSystemStructure.xml``) are
+checked by `check_structure`: the SSD against the SSP 1.0 schemas, and what the harness
+checks when it reads one (harness/structure.py).
+
 The runtime checks run in a child process (the same interpreter): an FMU that crashes its
 host -- pythonfmu 0.7 turns a Python exception into fmi2Fatal and later a double free --
 is then reported as a problem instead of killing the checker.
@@ -1085,11 +1089,62 @@ def check_fmu(path, runtime: bool = True) -> list[str]:
     return inspect_fmu(path, runtime).problems
 
 
+def check_structure(path) -> list[str]:
+    """The problems of a system structure file, each starting with ``structure:``; [] if
+    it is valid: an SSP archive's SSD against the SSP 1.0 schemas and what
+    `harness.structure.read` checks (parameter values the scenario mapping reproduces),
+    then against the components' FMUs: each FMU present, each connection from a Real
+    output to a Real input, each value set on a parameter or an input."""
+    from fmpy import read_model_description
+
+    from .config import ConfigError
+    from .structure import fmu_directory, read
+    from .system import split
+
+    try:
+        st = read(path)
+    except (ConfigError, FileNotFoundError, KeyError, ValueError) as error:
+        return [f"structure: {error}"]
+    problems = []
+    with fmu_directory(st) as directory:
+        variables = {}
+        for c in st.system.components:
+            fmu = Path(directory) / c.fmu
+            if not fmu.is_file():
+                problems.append(f"structure: {path}: component {c.name}: no FMU {c.fmu}")
+                continue
+            variables[c.name] = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
+
+    def variable(qualified, causalities, what):
+        component, name = split(qualified)
+        if component not in variables:
+            return None
+        v = variables[component].get(name)
+        if v is None or v.causality not in causalities or (what and v.type != "Real"):
+            found = f"a {v.type} {v.causality}" if v is not None else "not a variable"
+            problems.append(f"structure: {path}: {qualified} is {found} of {component}'s FMU; "
+                            f"allowed: a {what + ' ' if what else ''}{' or '.join(causalities)}")
+        return v
+
+    for c in st.system.connections:
+        variable(c.source, ("output",), "Real")
+        variable(c.destination, ("input",), "Real")
+    for component, values in st.parameters.items():
+        for name in values:
+            variable(f"{component}.{name}", ("parameter", "input"), "")
+    return problems
+
+
+def _is_structure(path: Path) -> bool:
+    return path.suffix.lower() in (".ssp", ".xml")
+
+
 def _fmu_paths(args) -> list[Path]:
     paths = []
     for item in args.paths or [args.fmus]:
         item = Path(item)
-        paths += sorted(item.glob("*.fmu")) if item.is_dir() else [item]
+        paths += (sorted(item.glob("*.fmu")) + sorted(item.glob("*.ssp"))
+                  + sorted(item.glob("OspSystemStructure.xml"))) if item.is_dir() else [item]
     return paths
 
 
@@ -1099,7 +1154,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ``--fmus`` is kept if the parser has it already (``python -m harness``'s subcommands).
     """
     parser.add_argument("paths", nargs="*", metavar="FMU",
-                        help="FMU files or directories of FMUs (default: --fmus)")
+                        help="FMU files, system structure files (.ssp, OspSystemStructure.xml) "
+                             "or directories of them (default: --fmus)")
     try:
         parser.add_argument("--fmus", type=Path, default=DEFAULT_FMUS,
                             help=f"directory with the FMUs when no FMU is named (default: {DEFAULT_FMUS})")
@@ -1122,6 +1178,13 @@ def run(args) -> int:
         if not path.is_file():
             print(f"{path}: no such file", file=sys.stderr)
             failed += 1
+            continue
+        if _is_structure(path):
+            problems = check_structure(path)
+            print(f"{path}: {'valid' if not problems else f'{len(problems)} problem(s)'}")
+            for problem in problems:
+                print(f"  problem: {problem}")
+            failed += bool(problems)
             continue
         report = inspect_fmu(path, runtime=not args.static_only)
         verdict = "compliant" if report.compliant else f"{len(report.problems)} problem(s)"

@@ -237,3 +237,20 @@ def test_the_command_line_passes_compliant_fmus(fmu_dir, capsys):
     assert main(["--static-only", str(fmu_dir)]) == 0
     out = capsys.readouterr().out
     assert all(f"{name}.fmu: compliant" in out for name in build_fmu.FMUS), out
+
+
+def test_the_system_structure_files_are_checked(fmu_dir, tmp_path, capsys):
+    # The build writes them next to the FMUs: the directory check includes them.
+    assert main(["--static-only", str(fmu_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "SemiActiveSuspension.ssp: valid" in out and "OspSystemStructure.xml: valid" in out, out
+    # A connection to a variable the plant does not have is reported, naming the element.
+    for fmu in build_fmu.FMUS:
+        (tmp_path / f"{fmu}.fmu").symlink_to(fmu_dir / f"{fmu}.fmu")
+    broken = tmp_path / "OspSystemStructure.xml"
+    text = (fmu_dir / "OspSystemStructure.xml").read_text()
+    broken.write_text(text.replace('<Variable simulator="plant" name="z_r1"/>',
+                                   '<Variable simulator="plant" name="z_r9"/>', 1))
+    assert main([str(broken)]) == 1
+    out = capsys.readouterr().out
+    assert f"{broken}: 1 problem(s)" in out and "z_r9" in out, out
