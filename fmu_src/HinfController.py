@@ -108,13 +108,13 @@ class HinfController(Fmi2Slave):
         return []
 
     def do_step(self, current_time, step_size):
-        if self.table.step_refusal(current_time, self.inputs):
+        u = self.table.step_inputs(current_time, self.inputs)     # a_z1..4, v_s1..4
+        if u is None:
             return False
         if abs(step_size - STEP) > 1e-12:
             self.log(f"t = {current_time}: step size {step_size} s is not allowed: the designs are "
                      f"discretised for {STEP} s; step refused", Fmi2Status.error)
             return False
-        u = self.table.values[self.inputs]
         self._publish(self.controller.step(u[0:4], u[4:8]))
         return True
 

@@ -69,11 +69,11 @@ class VehiclePlant(Fmi2Slave):
         return problems
 
     def do_step(self, current_time, step_size):
-        if self.table.step_refusal(current_time, self.inputs):
+        u = self.table.step_inputs(current_time, self.inputs)     # z_r1..4, c_cmd1..4, delta_f
+        if u is None:
             return False
         if step_size != self.plant.dt:
             self.plant = self.plant.with_step(step_size)
-        u = self.table.values[self.inputs]     # z_r1..4, c_cmd1..4, delta_f
         self.plant.step(u[0:4], u[4:8], u[8])
         self._publish()
         return True

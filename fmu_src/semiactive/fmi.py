@@ -112,6 +112,10 @@ class VariableTable:
                       for kind, (cls, _) in _STATE_KINDS.items()}
         self.real = frozenset(i for i, v in enumerate(variables) if _pythonfmu_type(v.start) is Real)
         self.inputs = frozenset(i for i, v in enumerate(variables) if v.causality == "input")
+        # The last value references found to be Real (get) and inputs (set): the step
+        # path compares a list instead of testing every reference again.
+        self.checked_get: list[int] = []
+        self.checked_set: list[int] = []
         for vr, var in enumerate(variables):
             cls = _pythonfmu_type(var.start)
             continuous = cls is Real and var.causality != "parameter"
@@ -152,23 +156,6 @@ class VariableTable:
             self.slave.log(f"value references {wrong} are not Real variables", Fmi2Status.error)
         return bool(wrong)
 
-    def get_real(self, vrs) -> list[float]:
-        if not self.real.issuperset(vrs) and self._not_real(vrs):
-            return [math.nan] * len(vrs)
-        if self.stale and not self.frozen:
-            self.initial_outputs()
-        v = self.values
-        return [v[vr] for vr in vrs]
-
-    def set_real(self, vrs, values) -> None:
-        if self.inputs.issuperset(vrs):     # the step path: inputs need no moment check
-            v = self.values
-            for vr, value in zip(vrs, values):
-                v[vr] = value
-        elif not self._not_real(vrs):
-            for vr, value in zip(vrs, values):
-                self.set(vr, value)
-
     def non_finite_input(self, inputs: slice) -> str:
         """A message naming the first non-finite input in ``inputs``, or '' if all are finite."""
         if math.isfinite(sum(self.values[inputs])):     # the step path: one test for all
@@ -193,6 +180,15 @@ class VariableTable:
         for problem in self.problems:
             self.slave.log(problem, Fmi2Status.error)
         self.refusal = "; ".join(self.problems)
+
+    def step_inputs(self, time: float, inputs: slice) -> list | None:
+        """The values of ``inputs`` for the step starting at ``time``, or None if the step
+        must be refused (`step_refusal` logs why). The step path: one test in the usual case."""
+        u = self.values[inputs]
+        if not (self.refusal or self.state_refusal) and math.isfinite(sum(u)):
+            return u
+        self.step_refusal(time, inputs)
+        return None
 
     def step_refusal(self, time: float, inputs: slice | None = None) -> str:
         """Why the step starting at ``time`` must be refused ('' if it may run); logged."""
@@ -263,13 +259,30 @@ def exit_initialization_mode(slave) -> None:
 
 
 def get_real(slave, vrs) -> list[float]:
-    """``Fmi2Slave.get_real`` on the slave's `VariableTable` (``slave.table``)."""
-    return slave.table.get_real(vrs)
+    """``Fmi2Slave.get_real`` on the slave's `VariableTable` (``slave.table``); before
+    initialization has ended, the outputs of the current parameters."""
+    table = slave.table
+    if vrs != table.checked_get:         # a host asks for the same references every step
+        if not table.real.issuperset(vrs) and table._not_real(vrs):
+            return [math.nan] * len(vrs)
+        table.checked_get = vrs
+    if table.stale and not table.frozen:
+        table.initial_outputs()
+    v = table.values
+    return [v[vr] for vr in vrs]
 
 
 def set_real(slave, vrs, values) -> None:
     """``Fmi2Slave.set_real`` on the slave's `VariableTable`."""
-    slave.table.set_real(vrs, values)
+    table = slave.table
+    if vrs == table.checked_set or table.inputs.issuperset(vrs):   # the step path: inputs
+        table.checked_set = vrs                                      # need no moment check
+        v = table.values
+        for vr, value in zip(vrs, values):
+            v[vr] = value
+    elif not table._not_real(vrs):
+        for vr, value in zip(vrs, values):
+            table.set(vr, value)
 
 
 def to_xml(slave, model_options=dict()) -> Element:
