@@ -60,6 +60,7 @@ def parameter_problems(values, designs_available) -> list[str]:
     return problems
 
 
+@fmi.slave
 class HinfController(Fmi2Slave):
     """Thin adapter over `semiactive.controller`: measurements in, damping commands out."""
 
@@ -74,12 +75,6 @@ class HinfController(Fmi2Slave):
         self.inputs = self.table.group("input")
         self.outputs = self.table.group("output")
         self.controller = None                 # built by start()
-
-    get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
-    exit_initialization_mode = fmi.exit_initialization_mode
-    _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
-    _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
-    _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
 
     def runtime_state(self):
         """The controller's internal state for `fmi.get_fmu_state` ({} before initialization)."""

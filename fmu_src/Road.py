@@ -20,6 +20,7 @@ VARIABLES = (
           for i, w in enumerate(_WHEELS, 1))
 
 
+@fmi.slave
 class Road(Fmi2Slave):
     """Thin adapter over `semiactive.road.RoadInput`; outputs at the end of each step."""
 
@@ -33,12 +34,6 @@ class Road(Fmi2Slave):
         self.outputs = self.table.group("output")
         self.road = None                       # built by start()
         self.start_time = 0.0
-
-    get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
-    exit_initialization_mode = fmi.exit_initialization_mode
-    _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
-    _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
-    _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
 
     def runtime_state(self):
         """For `fmi.get_fmu_state`: the road is a function of time and the parameters, and

@@ -29,6 +29,7 @@ VARIABLES = (
 )
 
 
+@fmi.slave
 class VehiclePlant(Fmi2Slave):
     """Thin adapter: FMI variables in, `DiscretePlant.step`, FMI variables out."""
 
@@ -43,12 +44,6 @@ class VehiclePlant(Fmi2Slave):
         self.inputs = self.table.group("input")
         self.outputs = self.table.group("output")
         self.plant = None                      # built by start()
-
-    get_real, set_real, to_xml = fmi.get_real, fmi.set_real, fmi.to_xml
-    exit_initialization_mode = fmi.exit_initialization_mode
-    _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state
-    _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)
-    _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)
 
     def runtime_state(self):
         """The plant's internal state for `fmi.get_fmu_state` ({} before initialization)."""

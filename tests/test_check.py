@@ -163,23 +163,16 @@ def test_a_start_value_the_binary_does_not_have_is_reported(fmu_dir, tmp_path):
                         "reports 16.7"]
 
 
-#: The lines of a slave script that give it the project's FMU state (semiactive.fmi).
-STATE_LINES = ("    _get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state\n",
-               "    _fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)\n",
-               "    _fmu_state_from_bytes = staticmethod(fmi.fmu_state_from_bytes)\n")
-
-
-def script_copy(source: Path, target: Path, name: str, remove) -> Path:
-    """`source` with the lines `remove` deleted from its slave script resources/<name>.py."""
+def without_state_hooks(source: Path, target: Path, name: str, hooks) -> Path:
+    """`source` with the FMU state hooks `hooks` (given by semiactive.fmi.slave) deleted
+    from its slave class again, at the end of its script resources/<name>.py: the slave
+    then has pythonfmu's generic ones, and still claims the flags."""
+    line = f"\ndel {', '.join(f'{name}.{hook}' for hook in hooks)}\n"
     with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
         for item in zin.infolist():
             data = zin.read(item.filename)
             if item.filename == f"resources/{name}.py":
-                text = data.decode()
-                for line in remove:
-                    assert line in text, line
-                    text = text.replace(line, "")
-                data = text.encode()
+                data += line.encode()
             zout.writestr(item, data)
     return target
 
@@ -187,8 +180,8 @@ def script_copy(source: Path, target: Path, name: str, remove) -> Path:
 def test_a_dishonest_state_flag_is_reported(fmu_dir, tmp_path):
     """The flags claimed, but pythonfmu's generic get/set state: it saves the variables,
     not the plant's state, and takes any de-serialized bytes."""
-    broken = script_copy(fmu_dir / "VehiclePlant.fmu", tmp_path / "VehiclePlant.fmu",
-                         "VehiclePlant", STATE_LINES[:1])
+    broken = without_state_hooks(fmu_dir / "VehiclePlant.fmu", tmp_path / "VehiclePlant.fmu",
+                                 "VehiclePlant", ("_get_fmu_state", "_set_fmu_state"))
     problems = check_fmu(broken)
     for message in ("capabilities: after fmi2SetFMUstate the FMU does not repeat the steps taken "
                     "from that state",
@@ -202,8 +195,9 @@ def test_a_dishonest_state_flag_is_reported(fmu_dir, tmp_path):
 def test_a_fatal_refusal_of_bytes_that_are_no_state_is_reported(fmu_dir, tmp_path):
     """pythonfmu's generic serialization (JSON) turns garbage bytes into fmi2Fatal; the
     checker reports it and does not crash on the dead instance."""
-    broken = script_copy(fmu_dir / "VehiclePlant.fmu", tmp_path / "VehiclePlant.fmu",
-                         "VehiclePlant", STATE_LINES)
+    broken = without_state_hooks(fmu_dir / "VehiclePlant.fmu", tmp_path / "VehiclePlant.fmu",
+                                 "VehiclePlant", ("_get_fmu_state", "_set_fmu_state",
+                                                  "_fmu_state_to_bytes", "_fmu_state_from_bytes"))
     problems = check_fmu(broken)
     assert ("capabilities: 38 bytes that are no FMU state: fmi2DeSerializeFMUstate returned fatal; "
             "refuse them with fmi2Error or a logged error, so that the instance stays usable") \

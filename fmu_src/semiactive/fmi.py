@@ -250,8 +250,7 @@ class VariableTable:
         return ""
 
 
-# Methods every slave shares, assigned in its class body (``get_real = fmi.get_real``):
-# pythonfmu finds a slave class only if it derives from Fmi2Slave directly, so no mixin.
+# Methods every slave shares, given to it by the `slave` decorator.
 
 def exit_initialization_mode(slave) -> None:
     """``Fmi2Slave.exit_initialization_mode``: `VariableTable.exit_initialization`."""
@@ -290,10 +289,9 @@ def to_xml(slave, model_options=dict()) -> Element:
     return complete_model_description(Fmi2Slave.to_xml(slave, model_options), slave.table.variables)
 
 
-# FMU state: ``_get_fmu_state, _set_fmu_state = fmi.get_fmu_state, fmi.set_fmu_state`` and
-# ``_fmu_state_to_bytes = staticmethod(fmi.fmu_state_to_bytes)`` (likewise from_bytes) in
-# the slave's class body. The slave provides ``runtime_state() -> dict[str, ndarray]``
-# (copies) and ``restore_runtime(state)``, its runtime objects' internal state.
+# FMU state (pythonfmu's ``_get_fmu_state`` and co., given by `slave`). The slave provides
+# ``runtime_state() -> dict[str, ndarray]`` (copies) and ``restore_runtime(state)``, its
+# runtime objects' internal state.
 
 def _identity(slave) -> dict[str, np.ndarray]:
     """What a state must match: the model, its build (the guid of the modelDescription.xml
@@ -437,6 +435,23 @@ def fmu_state_from_bytes(data: bytes) -> dict[str, np.ndarray]:
     except Exception as error:
         return _refused(f"the {size} bytes given to fmi2DeSerializeFMUstate are not a "
                         f"serialized FMU state of this project ({type(error).__name__}: {error})")
+
+
+def slave(cls):
+    """Class decorator: the methods every slave of the project shares.
+
+    ``get_real``/``set_real`` on the slave's `VariableTable` (``cls().table``),
+    ``exit_initialization_mode``, ``to_xml`` (the completed modelDescription) and the FMU
+    state hooks. A decorator, not a mixin: pythonfmu finds the slave class by a class
+    statement whose only base is ``Fmi2Slave``. The slave provides ``table``, ``start()``
+    (`VariableTable`), ``runtime_state()`` and ``restore_runtime(state)``.
+    """
+    cls.get_real, cls.set_real, cls.to_xml = get_real, set_real, to_xml
+    cls.exit_initialization_mode = exit_initialization_mode
+    cls._get_fmu_state, cls._set_fmu_state = get_fmu_state, set_fmu_state
+    cls._fmu_state_to_bytes = staticmethod(fmu_state_to_bytes)
+    cls._fmu_state_from_bytes = staticmethod(fmu_state_from_bytes)
+    return cls
 
 
 def complete_model_description(root: Element, variables: tuple[Variable, ...]) -> Element:
