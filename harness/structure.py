@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import re
 import tempfile
 import zipfile
 from dataclasses import dataclass, field
@@ -36,7 +35,7 @@ from pathlib import Path
 from fmpy import read_model_description
 
 from .config import ConfigError
-from .system import SCHEMES, Component, Connection, System, load_system, split
+from .system import COMPONENT_NAME, SCHEMES, Component, Connection, System, load_system, split
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The paper's main scenario, written by build_fmu.py.
@@ -713,7 +712,7 @@ def _ssp_connections(path, system_el, connectors: dict) -> list[Connection]:
 
 
 def _check_name(path, at, name, taken):
-    if not name or not re.match(r"[A-Za-z_]\w*\Z", name) or name in taken:
+    if not name or not COMPONENT_NAME.match(name) or name in taken:
         raise _error(path, at, f"{name!r} is not allowed", "a unique identifier without dots")
 
 

@@ -24,7 +24,8 @@ from .config import ConfigError, Table, read_toml
 SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
 #: Coupling schemes the master implements.
 SCHEMES = ("gauss-seidel", "jacobi")
-_NAME = re.compile(r"[A-Za-z_]\w*\Z")
+#: A component name: an identifier (no dots, which separate "component.variable").
+COMPONENT_NAME = re.compile(r"[A-Za-z_]\w*\Z")
 
 
 def split(qualified: str) -> tuple[str, str]:
@@ -107,7 +108,7 @@ def load_system(name_or_path) -> System:
         c = Table(str(path), item, f"components[{i}].")
         c.only(("name", "fmu"))
         name = c.string("name")
-        if not _NAME.match(name) or name in (x.name for x in components):
+        if not COMPONENT_NAME.match(name) or name in (x.name for x in components):
             raise c.error("name", f"{name!r} is not allowed", "a unique identifier without dots")
         fmu = c.string("fmu")
         if not fmu.endswith(".fmu"):
