@@ -6,10 +6,11 @@ FMU is not built). Each repeat runs the co-simulation and then the monolithic lo
 time is what a user waits; process CPU time is nearly independent of other load on the
 machine, so both are reported. docs/performance.md records the figures.
 
-The FMI floor: the closed loop's eight FMI calls per step (three fmi2DoStep, fmi2GetReal
-of 4, 23 and 4 values, fmi2SetReal of 8 values twice) made the master's way
-(`Slave.bound_call`) on an FMU that does nothing (``harness/floor/FmiFloor.py``, built
-with pythonfmu for the run): what a co-simulated step costs before any model code runs.
+The FMI floor: the FMI calls of one co-simulated step, as the run made them (for this
+scenario three fmi2DoStep, fmi2GetReal of 4, 23 and 4 values, fmi2SetReal of 8 values
+twice), made the master's way (`Slave.bound_call`) on an FMU that does nothing
+(``harness/floor/FmiFloor.py``, built with pythonfmu for the run): what a co-simulated
+step costs before any model code runs.
 """
 from __future__ import annotations
 
@@ -27,13 +28,11 @@ from .fmu import Slave
 from .scenario import Scenario
 
 FLOOR_SOURCE = Path(__file__).resolve().parent / "floor" / "FmiFloor.py"
-#: (call, number of values) of one closed-loop step: road, plant, controller.
-FLOOR_CALLS = (("fmi2DoStep", 0), ("fmi2GetReal", 4), ("fmi2SetReal", 8), ("fmi2DoStep", 0),
-               ("fmi2GetReal", 23), ("fmi2SetReal", 8), ("fmi2DoStep", 0), ("fmi2GetReal", 4))
 
 
-def fmi_floor(repeat: int = 5, steps: int = 20000) -> float:
-    """s per step of the closed loop's FMI calls on the do-nothing FMU; median of ``repeat``."""
+def fmi_floor(calls, repeat: int = 5, steps: int = 20000) -> float:
+    """s per step of ``calls`` ((name, number of values), a run's ``info["fmi_calls"]``) on
+    the do-nothing FMU; median of ``repeat``."""
     with tempfile.TemporaryDirectory(prefix="fmi_floor_") as tmp:
         # Built in a child process: an FMU loaded here may shadow this process's pythonfmu.
         subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(FLOOR_SOURCE), "-d", tmp],
@@ -42,20 +41,24 @@ def fmi_floor(repeat: int = 5, steps: int = 20000) -> float:
             slave.instantiate()
             slave.enter_initialization()
             slave.exit_initialization()
-            inputs, outputs = slave.vr(*(f"u{i}" for i in range(8))), slave.vr(*(f"y{i}" for i in range(23)))
-            values = (ctypes.c_double * 23)()
-            calls = []
-            for call, n in FLOOR_CALLS:
+            inputs = slave.vr(*(v.name for v in slave.md.modelVariables if v.causality == "input"))
+            outputs = slave.vr(*(v.name for v in slave.md.modelVariables if v.causality == "output"))
+            values = (ctypes.c_double * max(len(inputs), len(outputs)))()
+            bound = []
+            for call, n in calls:
                 if call == "fmi2DoStep":
-                    calls.append(slave.bound_call(call, ctypes.c_double(0.0), ctypes.c_double(1e-3), 1))
+                    bound.append(slave.bound_call(call, ctypes.c_double(0.0), ctypes.c_double(1e-3), 1))
                 else:
-                    vrs = (ctypes.c_uint * n)(*(outputs if call == "fmi2GetReal" else inputs)[:n])
-                    calls.append(slave.bound_call(call, vrs, n, values))
+                    refs = outputs if call == "fmi2GetReal" else inputs
+                    if call not in ("fmi2GetReal", "fmi2SetReal") or n > len(refs):
+                        raise ValueError(f"the FMI floor cannot time {call} of {n} values: FmiFloor.fmu "
+                                         f"has {len(inputs)} inputs and {len(outputs)} outputs")
+                    bound.append(slave.bound_call(call, (ctypes.c_uint * n)(*refs[:n]), n, values))
             times = []
             for _ in range(repeat):
                 t0 = clock.perf_counter()
                 for _ in range(steps):
-                    for call in calls:
+                    for call in bound:
                         call()
                 times.append((clock.perf_counter() - t0) / steps)
     return statistics.median(times)
@@ -72,16 +75,17 @@ def bench(fmu_dir, repeat: int = 5) -> dict:
         ``cosim_wall_s`` (loading to freeing), of the monolithic loop ``mono_step_s`` and
         ``mono_cpu_s``; ``real_time_factor`` (simulated over stepping wall time),
         ``us_per_step``, and the co-simulation over monolithic ratios ``ratio`` (wall) and
-        ``cpu_ratio``, each the median of the per-repeat ratios; ``fmi_floor_us``, `fmi_floor`
-        per step in us.
+        ``cpu_ratio``, each the median of the per-repeat ratios; ``fmi_calls``, the number
+        of FMI calls per step, and ``fmi_floor_us``, their `fmi_floor` per step in us.
     """
     design = "hinf_susp" if "hinf_susp" in available_designs(fmu_dir) else "passive"
     scenario = Scenario.load(SCENARIOS / "paper_antiphase.toml").with_overrides(
         {"design": design, "duration": 20.0, "step": 1e-3})
-    floor = fmi_floor(repeat)
     runs = []
     for _ in range(repeat):
         runs.append((runner.run(scenario, fmu_dir).info, runner.reference(scenario, fmu_dir).info))
+    calls = runs[0][0]["fmi_calls"]
+    floor = fmi_floor(calls, repeat)
 
     def median(f):
         return statistics.median(f(c, m) for c, m in runs)
@@ -95,7 +99,7 @@ def bench(fmu_dir, repeat: int = 5) -> dict:
             "real_time_factor": scenario.duration / step_s, "us_per_step": 1e6 * step_s / steps,
             "ratio": median(lambda c, m: c["step_time_s"] / m["step_time_s"]),
             "cpu_ratio": median(lambda c, m: c["step_cpu_s"] / m["step_cpu_s"]),
-            "fmi_floor_us": 1e6 * floor}
+            "fmi_calls": len(calls), "fmi_floor_us": 1e6 * floor}
 
 
 def report(b: dict) -> str:
@@ -110,6 +114,6 @@ def report(b: dict) -> str:
         f"monolithic reference     {b['mono_step_s']:.3f} s wall  ({rt / b['mono_step_s']:.1f} x real time), "
         f"{b['mono_cpu_s']:.3f} s CPU ({rt / b['mono_cpu_s']:.1f} x)",
         f"ratio co-sim / mono      {b['ratio']:.2f} wall, {b['cpu_ratio']:.2f} CPU",
-        f"FMI floor                {b['fmi_floor_us']:.1f} us/step (the same 8 FMI calls on an FMU that "
-        f"does nothing); co-sim - mono {b['us_per_step'] - 1e6 * b['mono_step_s'] / b['steps']:.1f} us/step",
+        f"FMI floor                {b['fmi_floor_us']:.1f} us/step (the same {b['fmi_calls']} FMI calls on an FMU "
+        f"that does nothing); co-sim - mono {b['us_per_step'] - 1e6 * b['mono_step_s'] / b['steps']:.1f} us/step",
     ])

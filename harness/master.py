@@ -319,7 +319,8 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
     -------
     Result
         ``info`` holds ``steps``, ``wall_time_s`` (loading to freeing), ``step_time_s``
-        (the stepping loop) and ``step_cpu_s`` (its process CPU time).
+        (the stepping loop), ``step_cpu_s`` (its process CPU time) and ``fmi_calls``
+        (the FMI calls of one step in order, as (name, number of values)).
 
     Raises
     ------
@@ -388,7 +389,9 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
                 bar.update(min(_CHUNK, n_steps - k0))
         t_done, cpu_done = clock.perf_counter(), clock.process_time()
     info = {"steps": n_steps, "wall_time_s": clock.perf_counter() - t_wall,
-            "step_time_s": t_done - t_loop, "step_cpu_s": cpu_done - cpu_loop}
+            "step_time_s": t_done - t_loop, "step_cpu_s": cpu_done - cpu_loop,
+            "fmi_calls": tuple((call, len(variables)) for _, _, call, variables, _ in ops
+                               if call.startswith("fmi2"))}
     log.info("%s: %d steps in %.3f s (%.1f x real time)", system.name, n_steps, t_done - t_loop,
              n_steps * h / (t_done - t_loop))
     return Result(time=start_time + np.arange(n_steps + 1) * h, names=tuple(record),

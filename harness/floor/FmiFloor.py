@@ -1,12 +1,12 @@
 """FmiFloor.fmu: a pythonfmu slave that does nothing, to time the FMI calls themselves.
 
-``python -m harness bench`` builds it and makes the closed loop's eight calls per step
+``python -m harness bench`` builds it and makes the FMI calls of one co-simulated step
 on it (docs/performance.md): what a step costs before any model code runs. Its
 get/set are as lean as the project's slaves' (`semiactive.fmi.VariableTable`).
 """
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 
-N_INPUTS, N_OUTPUTS = 8, 23     # the most any of the closed loop's calls moves
+N_INPUTS, N_OUTPUTS = 64, 64    # more than any call of the project's systems moves
 
 
 class FmiFloor(Fmi2Slave):
