@@ -1115,23 +1115,22 @@ def check_structure(path) -> list[str]:
                 continue
             variables[c.name] = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
 
-    def variable(qualified, causalities, what):
+    def check(qualified, causalities, real):
         component, name = split(qualified)
-        if component not in variables:
-            return None
+        if component not in variables:            # its missing FMU is reported already
+            return
         v = variables[component].get(name)
-        if v is None or v.causality not in causalities or (what and v.type != "Real"):
+        if v is None or v.causality not in causalities or (real and v.type != "Real"):
             found = f"a {v.type} {v.causality}" if v is not None else "not a variable"
             problems.append(f"structure: {path}: {qualified} is {found} of {component}'s FMU; "
-                            f"allowed: a {what + ' ' if what else ''}{' or '.join(causalities)}")
-        return v
+                            f"allowed: a {'Real ' if real else ''}{' or '.join(causalities)}")
 
     for c in st.system.connections:
-        variable(c.source, ("output",), "Real")
-        variable(c.destination, ("input",), "Real")
+        check(c.source, ("output",), True)
+        check(c.destination, ("input",), True)
     for component, values in st.parameters.items():
         for name in values:
-            variable(f"{component}.{name}", ("parameter", "input"), "")
+            check(f"{component}.{name}", ("parameter", "input"), False)
     return problems
 
 

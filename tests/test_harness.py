@@ -1,5 +1,6 @@
 """The co-simulation harness: equality with the monolithic loop, CSV layout, scenario
 errors, FMU errors mid-run, the command line."""
+import ctypes
 import json
 import math
 from pathlib import Path
@@ -72,6 +73,33 @@ def test_jacobi_cosimulation_equals_the_monolithic_jacobi_loop(fmu_dir):
 def test_road_and_plant_equal_the_monolithic_loop(fmu_dir):
     # The passive loop without a controller FMU: the plant holds the passive commands.
     assert_equal_loops(both_roads("passive", system="road_plant"), fmu_dir, SIGNALS)
+
+
+def test_inputs_fed_from_scattered_bus_places_are_gathered(fmu_dir, tmp_path, monkeypatch):
+    # One road output feeding two plant inputs: no bus layout makes the plant's inputs
+    # one run, so the master copies them into a buffer before its fmi2SetReal. On the
+    # coordinate road z_r2 = z_r1 and z_r4 = z_r3, so the run must equal road_plant's.
+    text = (ROOT / "harness" / "systems" / "road_plant.toml").read_text()
+    fanned = text.replace('["road.z_r2", "plant.z_r2"]', '["road.z_r1", "plant.z_r2"]') \
+                 .replace('["road.z_r4", "plant.z_r4"]', '["road.z_r3", "plant.z_r4"]')
+    assert fanned != text
+    path = tmp_path / "fanned.toml"
+    path.write_text(fanned)
+    copies = []
+
+    def memmove(dst, src, size):
+        copies.append(size)
+        ctypes.memmove(dst, src, size)
+    monkeypatch.setattr(master, "_MEMMOVE", memmove)
+    record = ["plant.a_z1", "plant.v_s2", "plant.v_s4", "plant.phi"]
+    runs = []
+    for system in ("road_plant", path):
+        copies.clear()
+        runs.append(simulate(load_system(system), fmu_dir, 2.0, record=record,
+                             parameters={"road": {"phase": "coordinate"}}))
+        assert bool(copies) == (system == path)      # gathered only where needed
+    np.testing.assert_array_equal(runs[1].values, runs[0].values)
+    assert np.max(np.abs(runs[0]["plant.v_s2"])) > 0
 
 
 def test_time_comes_from_the_step_counter(fmu_dir):
