@@ -3,33 +3,41 @@
 The H-infinity designs travel inside the FMU as data (``resources/controllers/*.npz``,
 written by build_fmu.py from ``semiactive.synthesis``), so the FMU needs numpy only.
 """
-import math
 from pathlib import Path
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
-from pythonfmu.enums import Fmi2Status
 
-from semiactive.controller import V_EPS, DiscreteController, HinfRuntime, PassiveController
+from semiactive.controller import V_EPS, V_EPS_RANGE, DiscreteController, HinfRuntime, PassiveController
 from semiactive import fmi
 from semiactive.fmi import Variable, VariableTable
-from semiactive.parameters import DamperParams, PlantParams, check_plant_params
+from semiactive.parameters import FLAT_FIELDS, DamperParams, PlantParams, check_plant_params
 
 STEP = 1e-3          # s, the exchange step the designs are discretised for
+#: s, the longest communication step: taken as sub-steps of STEP with the measurement held.
+MAX_STEP = 10.0
 DESIGNS = ("passive", "hinf_susp", "hinf_nosusp")
 CONTROLLER_DIR = "controllers"
 _WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 _D = DamperParams()
 
+
+def _damper(name: str, description: str) -> Variable:
+    """A damper parameter with the plant's default and range (both FMUs take the same values)."""
+    lo, hi = FLAT_FIELDS[name][1].metadata["range"]
+    return Variable(name, "parameter", getattr(_D, name), "N.s/m", description, min=lo, max=hi)
+
+
 VARIABLES = (
     Variable("design", "parameter", "passive", "",
              f"controller: {', '.join(DESIGNS)} (passive = constant C_f front, C_r rear)"),
-    Variable("C_f", "parameter", _D.C_f, "N.s/m", "passive front damping; the H-infinity force adds to it"),
-    Variable("C_r", "parameter", _D.C_r, "N.s/m", "passive rear damping; the H-infinity force adds to it"),
-    Variable("c_min", "parameter", _D.c_min, "N.s/m", "lowest damping coefficient commanded"),
-    Variable("c_max", "parameter", _D.c_max, "N.s/m", "highest damping coefficient commanded"),
+    _damper("C_f", "passive front damping; the H-infinity force adds to it"),
+    _damper("C_r", "passive rear damping; the H-infinity force adds to it"),
+    _damper("c_min", "lowest damping coefficient commanded"),
+    _damper("c_max", "highest damping coefficient commanded"),
     Variable("v_eps", "parameter", V_EPS, "m/s",
-             "stroke velocity below which the converter fades its force command out"),
+             "stroke velocity below which the converter fades its force command out",
+             min=V_EPS_RANGE[0], max=V_EPS_RANGE[1]),
 ) + tuple(Variable(f"a_z{i}", "input", 0.0, "m/s2", f"body vertical acceleration above the {w} wheel")
           for i, w in enumerate(_WHEELS, 1)) \
   + tuple(Variable(f"v_s{i}", "input", 0.0, "m/s", f"{w} suspension stroke velocity")
@@ -55,8 +63,6 @@ def parameter_problems(values, designs_available) -> list[str]:
     elif values["design"] != "passive" and values["design"] not in designs_available:
         problems.append(f"design = {values['design']!r}: this FMU was built without it")
     problems += check_plant_params(PlantParams().with_values(**{n: values[n] for n in _DAMPER_PARAMETERS}))
-    if not (math.isfinite(values["v_eps"]) and values["v_eps"] > 0):
-        problems.append(f"v_eps = {values['v_eps']!r} is not allowed: finite and > 0")
     return problems
 
 
@@ -68,12 +74,11 @@ class HinfController(Fmi2Slave):
     description = ("Disturbance-accommodating H-infinity semi-active suspension controller with "
                    "linear-bilinear converter, or passive damping")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=STEP)
+    step_multiple, max_step = STEP, MAX_STEP
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.table = VariableTable(self, VARIABLES)
-        self.inputs = self.table.group("input")
-        self.outputs = self.table.group("output")
+        self.table = VariableTable(self, VARIABLES, kwargs)
         self.controller = None                 # built by start()
 
     def runtime_state(self):
@@ -99,20 +104,15 @@ class HinfController(Fmi2Slave):
         else:
             design = DiscreteController.load(folder / f"{t['design']}.npz")
             self.controller = HinfRuntime(design, c_passive, t["c_min"], t["c_max"], t["v_eps"])
-        self._publish(self.controller.output())
+        c_cmd, F_cmd = self.controller.output()
+        t.values[t.output_slice] = c_cmd + F_cmd
         return []
 
-    def do_step(self, current_time, step_size):
-        u = self.table.step_inputs(current_time, self.inputs)     # a_z1..4, v_s1..4
-        if u is None:
-            return False
-        if abs(step_size - STEP) > 1e-12:
-            self.log(f"t = {current_time}: step size {step_size} s is not allowed: the designs are "
-                     f"discretised for {STEP} s; step refused", Fmi2Status.error)
-            return False
-        self._publish(self.controller.step(u[0:4], u[4:8]))
-        return True
-
-    def _publish(self, command):
-        c_cmd, F_cmd = command
-        self.table.values[self.outputs] = c_cmd + F_cmd
+    def advance(self, time, step, u):
+        """The command after ``step``: `VariableTable.substeps` steps of STEP with the
+        measurement u = a_z1..4, v_s1..4 held."""
+        a_z, v_s, n = u[0:4], u[4:8], self.table.substeps
+        c_cmd, F_cmd = self.controller.step(a_z, v_s)
+        for _ in range(n - 1):
+            c_cmd, F_cmd = self.controller.step(a_z, v_s)
+        return c_cmd + F_cmd

@@ -1,21 +1,27 @@
 """Road.fmu: ISO 8608 road heights under the four wheels, rear delayed by L/V (docs/model.md §7)."""
-import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
 from semiactive import fmi
 from semiactive.fmi import Variable, VariableTable
-from semiactive.road import PHASES, ROAD_CLASSES, RoadInput, RoadProfile
+from semiactive.parameters import FLAT_FIELDS
+from semiactive.road import FADE_IN_RANGE, PHASES, ROAD_CLASSES, SEED_RANGE, RoadInput, RoadProfile
 
+#: The plant's speed range; the wheelbase that of l_f + l_r.
+SPEED_RANGE = FLAT_FIELDS["V"][1].metadata["range"]
+WHEELBASE_RANGE = (0.2, 20.0)
 _WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 
 VARIABLES = (
-    Variable("V", "parameter", 16.7, "m/s", "forward speed, > 0"),
+    Variable("V", "parameter", 16.7, "m/s", "forward speed", min=SPEED_RANGE[0], max=SPEED_RANGE[1]),
     Variable("road_class", "parameter", "C", "", f"ISO 8608 road class, one of {', '.join(ROAD_CLASSES)}"),
     Variable("phase", "parameter", "coordinate", "", f"right track relative to left: {' or '.join(PHASES)}"),
-    Variable("seed", "parameter", 1, "", "seed of the random phases; the same seed gives the same road"),
-    Variable("wheelbase", "parameter", 2.8, "m", "front-to-rear axle distance L; rear delay L / V"),
-    Variable("fade_in", "parameter", 10.0, "m", "distance over which the road rises from flat to the profile"),
+    Variable("seed", "parameter", 1, "", "seed of the random phases; the same seed gives the same road",
+             min=SEED_RANGE[0], max=SEED_RANGE[1]),
+    Variable("wheelbase", "parameter", 2.8, "m", "front-to-rear axle distance L; rear delay L / V",
+             min=WHEELBASE_RANGE[0], max=WHEELBASE_RANGE[1]),
+    Variable("fade_in", "parameter", 10.0, "m", "distance over which the road rises from flat to the profile",
+             min=FADE_IN_RANGE[0], max=FADE_IN_RANGE[1]),
 ) + tuple(Variable(f"z_r{i}", "output", 0.0, "m", f"road height under the {w} wheel")
           for i, w in enumerate(_WHEELS, 1))
 
@@ -30,23 +36,16 @@ class Road(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.table = VariableTable(self, VARIABLES)
-        self.outputs = self.table.group("output")
+        self.table = VariableTable(self, VARIABLES, kwargs)
         self.road = None                       # built by start()
-        self.start_time = 0.0
 
     def runtime_state(self):
-        """For `fmi.get_fmu_state`: the road is a function of time and the parameters, and
-        its heights are outputs in the table; only the start time is kept (used by
-        start())."""
-        return {"start_time": np.array(self.start_time, dtype=float)}
+        """For `fmi.get_fmu_state`: nothing beyond the table (times, heights): the road is a
+        function of time and the parameters."""
+        return {}
 
     def restore_runtime(self, state):
-        self.start_time = float(state["start_time"])
-
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
-        self.start_time = start_time
-        self.table.stale = True                # the initial heights are those of the start time
+        pass
 
     def start(self):
         """The road of the current parameters, its heights at the start time published
@@ -57,17 +56,11 @@ class Road(Fmi2Slave):
             self.road = RoadInput(profile, t["V"], t["wheelbase"], t["phase"], t["fade_in"])
         except ValueError as error:      # the message names the parameter, value and range
             return [str(error)]
-        self._publish(self.start_time)
+        t.values[t.output_slice] = self.road.heights(t.start_time)
         return []
 
-    def terminate(self):
+    def release(self):
         self.road = None        # the profile is 15 MB: free it now, not at the next GC
 
-    def do_step(self, current_time, step_size):
-        if self.table.step_refusal(current_time):
-            return False
-        self._publish(current_time + step_size)
-        return True
-
-    def _publish(self, time):
-        self.table.values[self.outputs] = self.road.heights(time)
+    def advance(self, time, step, u):
+        return list(self.road.heights(time + step))

@@ -12,11 +12,16 @@ from semiactive.plant import PLANT_OUTPUT_INFO, DiscretePlant
 OUTPUTS = {n: info for n, info in PLANT_OUTPUT_INFO.items() if not n.startswith("z_t")}
 
 STEP = 1e-3   # s, the exchange step the plant is discretised for (others are rebuilt on demand)
+#: s, the longest communication step: the road and the commands are held over a step, and
+#: the damper force follows a first-order hold, so accuracy fades beyond a few ms
+#: (docs/fmus.md); 0.1 s still resolves the 1-2 Hz body modes.
+MAX_STEP = 0.1
 _WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 _DEFAULTS = PlantParams().flat()
 
 VARIABLES = (
-    tuple(Variable(name, "parameter", _DEFAULTS[name], f.metadata["unit"], f.metadata["description"])
+    tuple(Variable(name, "parameter", _DEFAULTS[name], f.metadata["unit"], f.metadata["description"],
+                   **dict(zip(("min", "max"), f.metadata["range"] or ())))
           for name, (_, f) in FLAT_FIELDS.items())
     + tuple(Variable(f"z_r{i}", "input", 0.0, "m", f"road height under the {w} wheel")
             for i, w in enumerate(_WHEELS, 1))
@@ -37,12 +42,11 @@ class VehiclePlant(Fmi2Slave):
     description = ("Full vehicle with road-induced tire side forces (toe change, scuff, compliance "
                    "steer) and four semi-active dampers; paper Eqs. 1-8")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=STEP)
+    max_step = MAX_STEP
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        self.table = VariableTable(self, VARIABLES)
-        self.inputs = self.table.group("input")
-        self.outputs = self.table.group("output")
+        self.table = VariableTable(self, VARIABLES, kwargs)
         self.plant = None                      # built by start()
 
     def runtime_state(self):
@@ -60,18 +64,12 @@ class VehiclePlant(Fmi2Slave):
         problems = check_plant_params(params)
         if not problems:
             self.plant = DiscretePlant(params, STEP, OUTPUTS)
-            self._publish()
+            self.table.values[self.table.output_slice] = self.plant.y.tolist()
         return problems
 
-    def do_step(self, current_time, step_size):
-        u = self.table.step_inputs(current_time, self.inputs)     # z_r1..4, c_cmd1..4, delta_f
-        if u is None:
-            return False
-        if step_size != self.plant.dt:
-            self.plant = self.plant.with_step(step_size)
+    def advance(self, time, step, u):
+        """One step with u = z_r1..4, c_cmd1..4, delta_f held; the outputs at its end."""
+        if step != self.plant.dt:
+            self.plant = self.plant.with_step(step)
         self.plant.step(u[0:4], u[4:8], u[8])
-        self._publish()
-        return True
-
-    def _publish(self):
-        self.table.values[self.outputs] = self.plant.y.tolist()
+        return self.plant.y.tolist()

@@ -122,7 +122,12 @@ BAD_PARAMETERS = [
     ("VehiclePlant", {"M_b": math.nan}, "M_b = nan"),
     ("Road", {"road_class": "Z"}, "road_class='Z'"),
     ("Road", {"phase": "sideways"}, "phase='sideways'"),
-    ("Road", {"V": 0.0}, "speed=0.0"),
+    ("Road", {"V": 0.0}, "V = 0.0 is not allowed: a finite number in [0.5, 100] m/s"),
+    # Accepted by a sign check once, and then NaN at the first step: plausibility ranges.
+    ("VehiclePlant", {"M_b": 1e-300}, "M_b = 1e-300 is not allowed: a finite number in [50, 100000] kg"),
+    ("VehiclePlant", {"f_cut": 1e300}, "f_cut = 1e+300 is not allowed: a finite number in [0.01, 1000] Hz"),
+    ("HinfController", {"v_eps": 1e-300}, "v_eps = 1e-300 is not allowed: a finite number in [0.0001, 10] m/s"),
+    ("Road", {"seed": -1}, "seed = -1 is not allowed: a finite number in [0, 2.14748e+09]"),
 ]
 
 
@@ -144,8 +149,123 @@ def test_bad_parameters_are_refused_at_initialization(fmu_dir, name, params, mes
         slave.close()
 
 
+@pytest.mark.parametrize("name", ("VehiclePlant", "Road", "HinfController"))
+def test_parameter_ranges_are_declared_as_min_and_max(fmu_dir, name):
+    """Every Real and Integer parameter declares its allowed range, its start inside it."""
+    with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+        root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    for scalar in root.iter("ScalarVariable"):
+        typed = scalar.find("Real") if scalar.find("Real") is not None else scalar.find("Integer")
+        if scalar.get("causality") == "parameter" and typed is not None:
+            lo, hi, start = (float(typed.get(a)) for a in ("min", "max", "start"))
+            assert lo <= start <= hi, scalar.get("name")
+
+
+def test_plant_refuses_to_publish_a_state_that_is_no_longer_finite(fmu_dir):
+    """A road height of 1e308 m overflows the state: the step is refused (fmi2Discard) with
+    the output named, the outputs keep their last finite values, and the instance steps no
+    further (its state is lost) -- never fmi2OK with inf or NaN outputs."""
+    with started(fmu_dir, "VehiclePlant") as plant:
+        outputs = plant.vr(*(v.name for v in plant.md.modelVariables if v.causality == "output"))
+        plant.do_step(0.0, DT)
+        before = plant.fmu.getReal(outputs)
+        plant.fmu.setReal(plant.vr("z_r1", "z_r2"), [1e308, -1e308])
+        with pytest.raises(FmuError) as error:
+            plant.do_step(DT, DT)
+        assert error.value.status == 2
+        assert any("the state is no longer finite" in m for m in error.value.messages), error.value.messages
+        assert plant.fmu.getReal(outputs) == before
+        plant.fmu.setReal(plant.vr("z_r1", "z_r2"), [0.0, 0.0])
+        with pytest.raises(FmuError):
+            plant.do_step(DT, DT)
+
+
+def _rms_by_step(fmu_dir, phase, names, steps):
+    from harness.master import simulate
+    from harness.system import load_system
+    out = {}
+    for h in steps:
+        r = simulate(load_system("road_plant"), fmu_dir, 10.0, step=h, parameters={"road": {"phase": phase}},
+                     record=names)
+        skip = int(round(1.0 / h))              # after the fade-in
+        out[h] = {n: float(np.sqrt(np.mean(r[n][skip:] ** 2))) for n in names}
+    return out
+
+
+@pytest.mark.parametrize("phase, names", (("coordinate", ("plant.a_z", "plant.a_z1", "plant.theta")),
+                                          ("antiphase", ("plant.a_y", "plant.a_z1", "plant.phi"))))
+def test_plant_and_road_at_other_steps_agree_with_the_1_ms_run(fmu_dir, phase, names):
+    """The passive car on 10 s of class-C road at 0.5, 2 and 5 ms: RMS values within 1 % of
+    the 1 ms run (measured: within 0.3 % at 5 ms; the road and the commands are held over
+    a step, so the input differs by O(h))."""
+    rms = _rms_by_step(fmu_dir, phase, names, (1e-3, 5e-4, 2e-3, 5e-3))
+    for h in (5e-4, 2e-3, 5e-3):
+        for n in names:
+            assert rms[h][n] == pytest.approx(rms[1e-3][n], rel=0.01), (h, n)
+
+
+def test_road_at_2_ms_equals_the_1_ms_road(fmu_dir):
+    """The road is a function of time: its heights after a 2 ms step are those of two 1 ms
+    steps, to the rounding of the time (t + h) itself."""
+    fine, coarse = started(fmu_dir, "Road", instance="fine"), started(fmu_dir, "Road", instance="coarse")
+    try:
+        z = fine.vr("z_r1", "z_r2", "z_r3", "z_r4")
+        for k in range(200):
+            fine.do_step(k * DT, DT)
+            if k % 2:
+                coarse.do_step((k - 1) * DT, 2 * DT)
+                assert coarse.fmu.getReal(z) == pytest.approx(fine.fmu.getReal(z), rel=1e-12, abs=1e-15)
+    finally:
+        fine.close()
+        coarse.close()
+
+
+@pytest.mark.parametrize("n", (2, 5, 32))
+def test_controller_at_a_multiple_of_1_ms_is_the_1_ms_controller_with_the_input_held(fmu_dir, n):
+    """HinfController at h = n ms runs n sub-steps of 1 ms with the measurement held: bit
+    for bit the 1 ms instance given the same measurement n times."""
+    params = {"design": "hinf_susp"}
+    fine = started(fmu_dir, "HinfController", params, "fine")
+    coarse = started(fmu_dir, "HinfController", params, "coarse")
+    try:
+        inputs = fine.vr(*(f"a_z{i}" for i in range(1, 5)), *(f"v_s{i}" for i in range(1, 5)))
+        outputs = fine.vr(*(f"c_cmd{i}" for i in range(1, 5)), *(f"F_cmd{i}" for i in range(1, 5)))
+        for j in range(20):
+            u = [math.sin(0.7 * j + i) for i in range(4)] + [0.05 * math.cos(0.3 * j + i) for i in range(4)]
+            fine.fmu.setReal(inputs, u)
+            coarse.fmu.setReal(inputs, u)
+            for k in range(n):
+                fine.do_step((j * n + k) * DT, DT)
+            coarse.do_step(j * n * DT, n * DT)
+            assert coarse.fmu.getReal(outputs) == fine.fmu.getReal(outputs)
+    finally:
+        fine.close()
+        coarse.close()
+
+
+def test_controller_refuses_a_step_that_is_no_multiple_of_1_ms(fmu_dir):
+    with started(fmu_dir, "HinfController", {"design": "hinf_susp"}) as controller:
+        with pytest.raises(FmuError) as error:
+            controller.do_step(0.0, 1.5e-3)
+        assert error.value.status == 2
+        assert any("an integer multiple of 0.001 s" in m for m in error.value.messages)
+        controller.do_step(0.0, 2e-3)           # the refused step alone: the next one runs
+
+
 def test_parameters_cannot_change_after_initialization(fmu_dir):
     with started(fmu_dir, "VehiclePlant") as plant:
         plant.fmu.setReal(plant.vr("V"), [99.0])
         assert any("V is a fixed parameter" in m for m in plant.messages)
+        with pytest.raises(FmuError):           # a misuse refuses the instance (docs/fmus.md)
+            plant.do_step(0.0, DT)
         assert plant.fmu.getReal(plant.vr("V")) == [16.7]
+
+
+def test_fmpy_simulate_with_its_own_step_choice_runs_the_controller_to_the_end(fmu_dir):
+    """fmpy chooses its step from the DefaultExperiment (1 ms), doubled until a run takes at
+    most 1000 steps: 32 ms for 20 s. The controller used to refuse it, and fmpy stopped
+    after the first row without a word; now it runs 32 sub-steps a step, to the end."""
+    from fmpy import simulate_fmu
+    result = simulate_fmu(str(fmu_dir / "HinfController.fmu"), stop_time=20.0,
+                          start_values={"design": "hinf_susp"})
+    assert len(result) == 626 and result["time"][-1] == pytest.approx(20.0)

@@ -208,7 +208,7 @@ def test_bad_parameter_from_the_command_line(fmu_dir, tmp_path, caplog, closed):
     argv = ["run", "--duration", "1.5", "--fmus", str(fmu_dir), "--out", str(tmp_path)]
     assert main([*argv, "--set", "plant.M_b=nan"]) == 1
     assert "plant: fmi2ExitInitializationMode at t = 0 s returned error" in caplog.text
-    assert "M_b = nan is not allowed: finite and > 0" in caplog.text
+    assert "M_b = nan is not allowed: " in caplog.text      # the FMU's message; its range wording is the FMU's
     assert "plant" in closed and not (tmp_path / "metrics.json").exists()
     assert main(argv) == 0
 

@@ -24,14 +24,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import pythonfmu_exit
 from harness.fmu import Slave
 from semiactive.controller import DiscreteController, HinfRuntime
 from semiactive.fmi import MAX_STATE_BYTES, STATE_FORMAT, STATE_VERSION
 from semiactive.parameters import PlantParams
 from semiactive.plant import DiscretePlant
-
-pythonfmu_exit.install()        # this process loads FMUs: pythonfmu 0.7.0's exit use-after-free
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 1e-3
@@ -255,7 +252,8 @@ CRAFTED = {   # id: (changes to a valid plant state, a fragment of the logged re
               "its internal state 'w' is float64[3]; this instance's is float64["),
     "extra": (lambda v: {"runtime.extra": np.zeros(2)},
               "its internal state 'extra' is float64[2]; this instance's is none"),
-    "version": (lambda v: {"version": np.array(2)}, "its format version is '2'; this FMU reads version 1"),
+    "version": (lambda v: {"version": np.array(99)},
+                f"its format version is '99'; this FMU reads version {STATE_VERSION}"),
     "format": (lambda v: {"format": np.array("something else")},
                "it is not an FMU state in this project's format"),
     "interface": (lambda v: {"interface": np.array("0123456789abcdef")},
@@ -273,8 +271,9 @@ def test_a_crafted_state_is_refused_and_a_valid_one_still_restores(case):
     changes, reason = CRAFTED[case]
     cls = _slave_class("VehiclePlant")
     slave = cls(instance_name="crafted", resources=None)
+    slave.enter_initialization_mode()
     slave.exit_initialization_mode()
-    inputs = list(range(slave.inputs.start, slave.inputs.stop))      # z_r1..4, c_cmd1..4, delta_f
+    inputs = list(range(slave.table.input_slice.start, slave.table.input_slice.stop))   # z_r, c_cmd, delta_f
     for k in range(10):
         slave.set_real(inputs, [0.001 * k] * 4 + [3000.0] * 4 + [0.0])
         slave.do_step(k * H, H)
@@ -297,10 +296,8 @@ REFUSAL_SCRIPT = r"""
 import io, json, pickle, sys
 import numpy as np
 from fmpy.fmi1 import FMICallException
-from harness import pythonfmu_exit
 from harness.fmu import Slave
 
-pythonfmu_exit.install()
 fmus, marker = sys.argv[1], sys.argv[2]
 H = 1e-3
 

@@ -22,6 +22,9 @@ import numpy as np
 #: (docs/controller.md §6: 0.1 m/s, 0.43 x the RMS stroke velocity of the passive car on the
 #: class-C road at 16.7 m/s; chosen by the measured claims, it smooths the command).
 V_EPS = 0.1
+#: m/s, the v_eps the controller FMU takes: below 1e-4 m/s the converter divides by a
+#: v_eps^2 that is noise (1e-300 underflows to 0); above 10 m/s it never acts.
+V_EPS_RANGE = (1e-4, 10.0)
 #: Fields of `DiscreteController` stored as arrays, in file order.
 _MATRICES = ("A", "B", "C", "D", "A_c", "B_c", "C_c", "D_c")
 

@@ -10,33 +10,46 @@ import math
 from dataclasses import dataclass, field, fields, replace
 
 
-def _param(default, unit: str, description: str):
-    """A dataclass field carrying its unit and description (with its source) as metadata."""
-    return field(default=default, metadata={"unit": unit, "description": description})
+def _param(default, unit: str, description: str, range: tuple[float, float] | None = None):
+    """A dataclass field carrying its unit, description (with its source) and plausible
+    range (`check_plant_params`, declared as min/max in the plant FMU) as metadata."""
+    return field(default=default, metadata={"unit": unit, "description": description, "range": range})
+
+
+def range_problem(name: str, value, lo: float, hi: float, unit: str = "") -> str:
+    """'' if ``value`` is a finite number in [lo, hi]; else the message naming the
+    parameter, its value and the allowed range (the one wording of every FMU)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and lo <= value <= hi:
+        return ""                                   # NaN fails both comparisons
+    return f"{name} = {value!r} is not allowed: a finite number in [{lo:g}, {hi:g}]{' ' + unit if unit else ''}"
 
 
 @dataclass(frozen=True)
 class VehicleParams:
     """Full-vehicle body, wheel and geometry parameters (paper Table 1)."""
 
-    M_b: float = _param(1900.0, "kg", "sprung (body) mass, Table 1")
-    M_t: float = _param(50.0, "kg", "unsprung mass of one wheel, Table 1")
-    I_r: float = _param(600.0, "kg.m2", "body roll inertia, Table 1")
-    I_p: float = _param(3000.0, "kg.m2", "body pitch inertia, Table 1")
-    I_y: float = _param(3200.0, "kg.m2", "yaw inertia, Table 1")
-    K_f: float = _param(33e3, "N/m", "front suspension spring rate per wheel, Table 1")
-    K_r: float = _param(31e3, "N/m", "rear suspension spring rate per wheel, Table 1")
-    K_t: float = _param(260e3, "N/m", "tire vertical stiffness, Table 1")
-    l_f: float = _param(1.34, "m", "CoG to front axle, Table 1")
-    l_r: float = _param(1.46, "m", "CoG to rear axle, Table 1")
-    T_f: float = _param(1.50, "m", "front track, Table 1")
-    T_r: float = _param(1.50, "m", "rear track, Table 1")
-    H_r: float = _param(0.45, "m", "roll centre to CoG distance, Table 1 'h_r' (model.md §3)")
-    H_p: float = _param(0.53, "m", "pitch centre to CoG distance, Table 1 'h_p' (model.md §3)")
-    h_cg: float = _param(0.53, "m", "CoG height above ground; pitch centre at ground, so = H_p (model.md §3)")
-    h_rf: float = _param(0.062, "m", "front roll-centre height; Table 1 prints 0.62, a misprint (model.md §3)")
-    h_rr: float = _param(0.11, "m", "rear roll-centre height, Table 1")
-    g: float = _param(9.81, "m/s2", "gravitational acceleration")
+    M_b: float = _param(1900.0, "kg", "sprung (body) mass, Table 1", range=(50.0, 1e5))
+    M_t: float = _param(50.0, "kg", "unsprung mass of one wheel, Table 1", range=(1.0, 5000.0))
+    I_r: float = _param(600.0, "kg.m2", "body roll inertia, Table 1", range=(1.0, 1e6))
+    I_p: float = _param(3000.0, "kg.m2", "body pitch inertia, Table 1", range=(1.0, 1e6))
+    I_y: float = _param(3200.0, "kg.m2", "yaw inertia, Table 1", range=(1.0, 1e6))
+    K_f: float = _param(33e3, "N/m", "front suspension spring rate per wheel, Table 1", range=(100.0, 1e7))
+    K_r: float = _param(31e3, "N/m", "rear suspension spring rate per wheel, Table 1", range=(100.0, 1e7))
+    K_t: float = _param(260e3, "N/m", "tire vertical stiffness, Table 1", range=(1000.0, 1e8))
+    l_f: float = _param(1.34, "m", "CoG to front axle, Table 1", range=(0.1, 10.0))
+    l_r: float = _param(1.46, "m", "CoG to rear axle, Table 1", range=(0.1, 10.0))
+    T_f: float = _param(1.50, "m", "front track, Table 1", range=(0.1, 5.0))
+    T_r: float = _param(1.50, "m", "rear track, Table 1", range=(0.1, 5.0))
+    H_r: float = _param(0.45, "m", "roll centre to CoG distance, Table 1 'h_r' (model.md §3)",
+                        range=(-5.0, 5.0))
+    H_p: float = _param(0.53, "m", "pitch centre to CoG distance, Table 1 'h_p' (model.md §3)",
+                        range=(-5.0, 5.0))
+    h_cg: float = _param(0.53, "m", "CoG height above ground; pitch centre at ground, so = H_p (model.md §3)",
+                         range=(0.0, 5.0))
+    h_rf: float = _param(0.062, "m", "front roll-centre height; Table 1 prints 0.62, a misprint (model.md §3)",
+                         range=(-2.0, 5.0))
+    h_rr: float = _param(0.11, "m", "rear roll-centre height, Table 1", range=(-2.0, 5.0))
+    g: float = _param(9.81, "m/s2", "gravitational acceleration", range=(0.0, 100.0))
 
     @property
     def wheelbase(self) -> float:
@@ -58,17 +71,23 @@ class VehicleParams:
 class SuspensionParams:
     """Suspension characteristics that turn stroke and side force into tire slip (Table 3)."""
 
-    K_sf: float = _param(0.13, "rad/m", "front toe change per stroke, Table 3 / Table 2 (A)")
-    K_sr: float = _param(0.13, "rad/m", "rear toe change per stroke, Table 3 / Table 2 (A)")
-    K_Cf: float = _param(77000.0, "N/rad", "front cornering stiffness per tire, Table 3")
-    K_Cr: float = _param(71000.0, "N/rad", "rear cornering stiffness per tire, Table 3")
-    K_SFf: float = _param(8.0e-6, "rad/N", "front compliance steer per side force, Table 3 / Table 2 (C)")
-    K_SFr: float = _param(1.0e-6, "rad/N", "rear compliance steer per side force, Table 3 / Table 2 (C)")
-    K_PFf: float = _param(6.7e-6, "m/N", "front scuff per side force, Table 3 / Table 2 (D)")
-    K_PFr: float = _param(6.7e-6, "m/N", "rear scuff per side force, Table 3 / Table 2 (D)")
+    K_sf: float = _param(0.13, "rad/m", "front toe change per stroke, Table 3 / Table 2 (A)",
+                         range=(-10.0, 10.0))
+    K_sr: float = _param(0.13, "rad/m", "rear toe change per stroke, Table 3 / Table 2 (A)",
+                         range=(-10.0, 10.0))
+    K_Cf: float = _param(77000.0, "N/rad", "front cornering stiffness per tire, Table 3", range=(100.0, 1e7))
+    K_Cr: float = _param(71000.0, "N/rad", "rear cornering stiffness per tire, Table 3", range=(100.0, 1e7))
+    K_SFf: float = _param(8.0e-6, "rad/N", "front compliance steer per side force, Table 3 / Table 2 (C)",
+                          range=(-1e-3, 1e-3))
+    K_SFr: float = _param(1.0e-6, "rad/N", "rear compliance steer per side force, Table 3 / Table 2 (C)",
+                          range=(-1e-3, 1e-3))
+    K_PFf: float = _param(6.7e-6, "m/N", "front scuff per side force, Table 3 / Table 2 (D)",
+                          range=(1e-9, 0.01))
+    K_PFr: float = _param(6.7e-6, "m/N", "rear scuff per side force, Table 3 / Table 2 (D)",
+                          range=(1e-9, 0.01))
     compliance_sign: float = _param(
         1.0, "", "sign s in K'_C = K_C/(1 + s K_C K_SF) and in T of Eq. 5: +1 compliance "
-        "reduces cornering stiffness (model.md §2), -1 Eq. 4 as printed")
+        "reduces cornering stiffness (model.md §2), -1 Eq. 4 as printed", range=(-1.0, 1.0))
 
     def equivalent_cornering_stiffness(self) -> tuple[float, float]:
         """N/rad, (K'_Cf, K'_Cr) per tire, paper Eq. 4 with the sign of model.md §2."""
@@ -85,11 +104,14 @@ class SuspensionParams:
 class DamperParams:
     """Semi-active dampers (paper Sec. 4.1, Fig. 15) and the passive design (Sec. 2.3)."""
 
-    c_min: float = _param(100.0, "N.s/m", "lowest damping coefficient, Sec. 4.1")
-    c_max: float = _param(10000.0, "N.s/m", "highest damping coefficient, Sec. 4.1")
-    f_cut: float = _param(10.0, "Hz", "cut-off of the damper's first-order lag, Sec. 4.1")
-    C_f: float = _param(2000.0, "N.s/m", "passive front damping (Sec. 2.3); the damping before the first command")
-    C_r: float = _param(1300.0, "N.s/m", "passive rear damping (Sec. 2.3); the damping before the first command")
+    c_min: float = _param(100.0, "N.s/m", "lowest damping coefficient, Sec. 4.1", range=(0.0, 1e6))
+    c_max: float = _param(10000.0, "N.s/m", "highest damping coefficient, Sec. 4.1", range=(0.0, 1e6))
+    f_cut: float = _param(10.0, "Hz", "cut-off of the damper's first-order lag, Sec. 4.1",
+                          range=(0.01, 1000.0))
+    C_f: float = _param(2000.0, "N.s/m", "passive front damping (Sec. 2.3); the damping before the first command",
+                        range=(0.0, 1e6))
+    C_r: float = _param(1300.0, "N.s/m", "passive rear damping (Sec. 2.3); the damping before the first command",
+                        range=(0.0, 1e6))
 
     @property
     def passive(self) -> tuple[float, float, float, float]:
@@ -104,7 +126,7 @@ class PlantParams:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     suspension: SuspensionParams = field(default_factory=SuspensionParams)
     damper: DamperParams = field(default_factory=DamperParams)
-    V: float = _param(16.7, "m/s", "forward speed (60 km/h), Sec. 3.4 and 4.1")
+    V: float = _param(16.7, "m/s", "forward speed (60 km/h), Sec. 3.4 and 4.1", range=(0.5, 100.0))
     use_suspension_model: bool = _param(
         True, "", "true: tire slip includes toe change (Table 2 A) and scuff (B) from suspension "
         "stroke, the paper's suspension model; false: the general model without them")
@@ -146,24 +168,18 @@ FLAT_FIELDS = _flat_fields()
 def check_plant_params(p: PlantParams) -> list[str]:
     """Problems with a parameter set, each naming the parameter, its value and what is allowed.
 
-    An empty list means the parameters are usable. Used by the plant FMU at initialisation
-    and by the harness before a run.
+    An empty list means the parameters are usable. Every parameter must lie in its
+    plausible range (the field's ``range``: wide enough for any passenger or commercial
+    vehicle, narrow enough that the discretisation stays finite -- docs/model.md §10),
+    and the combinations must make sense. Used by the plant FMU at initialisation and
+    by the harness before a run.
     """
     problems = []
-
-    def require(name, value, ok, allowed):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and ok):
-            problems.append(f"{name} = {value!r} is not allowed: {allowed}")
-
     for name, value in p.flat().items():
-        if name in ("use_suspension_model", "compliance_sign"):
-            continue
-        if name in ("H_r", "H_p", "h_cg", "h_rf", "h_rr", "K_sf", "K_sr", "K_SFf", "K_SFr"):
-            require(name, value, True, "a finite number")
-        elif name in ("c_min",):
-            require(name, value, value >= 0.0, "finite and >= 0")
-        else:
-            require(name, value, value > 0.0, "finite and > 0")
+        _, f = FLAT_FIELDS[name]
+        if name != "use_suspension_model":
+            problems.append(range_problem(name, value, *f.metadata["range"], f.metadata["unit"]))
+    problems = [problem for problem in problems if problem]
     d = p.damper
     if d.c_min > d.c_max:
         problems.append(f"c_min = {d.c_min!r} > c_max = {d.c_max!r}: need c_min <= c_max")

@@ -23,6 +23,11 @@ GD_A = 16e-6  # geometric-mean Gd(n0) of class A [m^3]
 CLASS_STEP = 4.0  # ratio of Gd(n0) between consecutive classes (a 6 dB step)
 WAVINESS = 2.0  # ISO 8608 exponent w in Gd(n) = Gd(n0) (n/n0)^-w
 PHASES = ("coordinate", "antiphase")
+#: Seeds the Road FMU takes: its seed is an fmi2Integer (32-bit), and numpy's generator
+#: needs seeds >= 0; a larger seed would wrap on its way into the FMU.
+SEED_RANGE = (0, 2**31 - 1)
+#: m, fade-in distances the Road FMU takes (0: no fade-in).
+FADE_IN_RANGE = (0.0, 1e4)
 _PHASE_SIGN = {"coordinate": 1.0, "antiphase": -1.0}  # z_right = sign * z_left
 
 
