@@ -10,6 +10,7 @@ from pathlib import Path
 from .config import ConfigError
 from .fmu import FmuError
 from .scenario import DESIGNS, Scenario, parse_override
+from .store import output_dir
 from .system import SCHEMES
 
 log = logging.getLogger(__name__)
@@ -42,6 +43,7 @@ def _run(args) -> int:
             overrides[key] = value
     if overrides:
         scenario = scenario.with_overrides(overrides)
+    output_dir(args.out)                # a wrong --out fails now, not after the simulation
     result = runner.run(scenario, args.fmus, progress=True, scheme=args.scheme)
     values = runner.write_outputs(result, scenario, args.out)
     print(f"{args.out}/timeseries.csv, {args.out}/metrics.json")
@@ -56,6 +58,13 @@ def _compare(args) -> int:
     compare(args.out, args.fmus, args.duration, args.seed, progress=True)
     print((Path(args.out) / "metrics.md").read_text())
     return 0
+
+
+def _study(args) -> int:
+    from . import studies
+
+    output_dir(args.out)                # before the cluster starts and the runs are done
+    return studies.run(args)
 
 
 def _bench(args) -> int:
@@ -125,7 +134,7 @@ def parser() -> argparse.ArgumentParser:
                                          "on Dask, resumable", epilog=EPILOG,
                            formatter_class=argparse.RawDescriptionHelpFormatter)
     studies.add_arguments(study)
-    study.set_defaults(func=studies.run)
+    study.set_defaults(func=_study)
     return p
 
 
@@ -135,7 +144,7 @@ def main(argv=None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
-    except (ConfigError, FmuError, FileNotFoundError, ValueError) as e:
+    except (ConfigError, FmuError, OSError, ValueError) as e:    # OSError: --out, disk full, ...
         log.error("%s", e)
     except KeyError as e:
         log.error("%s", e.args[0])

@@ -2,7 +2,7 @@
 
 Runs passive ("non control"), hinf_susp and hinf_nosusp on the coordinate and the
 antiphase road of ``scenarios/paper_*.toml`` and writes the figures, ``metrics.md`` and
-``metrics.json``.
+``metrics.json``, each atomically and ``metrics.json`` last.
 """
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ from matplotlib.figure import Figure      # no pyplot: PNGs through Agg, no disp
 from scipy.signal import welch
 
 from . import runner
-from .results import T_SKIP, metrics
+from .results import T_SKIP, NonFiniteError, finite_metrics
 from .scenario import DESIGNS, Scenario
+from .store import atomic_file, output_dir, write_atomic
 
 log = logging.getLogger(__name__)
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
@@ -59,7 +60,7 @@ def _time_histories(results, path: Path) -> None:
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[1].set_xlabel("time [s]")
-    fig.savefig(path, dpi=120)
+    _save(fig, path)
 
 
 def _lissajous(results, path: Path) -> None:
@@ -74,7 +75,7 @@ def _lissajous(results, path: Path) -> None:
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("damper force F_d1 [N]")
     axes[0].legend(fontsize=8)
-    fig.savefig(path, dpi=120)
+    _save(fig, path)
 
 
 def _psd(results, path: Path) -> None:
@@ -91,7 +92,33 @@ def _psd(results, path: Path) -> None:
         ax.set(xlabel="frequency [Hz]", ylabel=f"PSD of {label} [(m/s²)²/Hz]", title=f"{road} road")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.savefig(path, dpi=120)
+    _save(fig, path)
+
+
+def _save(fig: Figure, path: Path) -> None:
+    """The figure as a PNG, written atomically."""
+    with atomic_file(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=120)
+
+
+def _checked(results) -> dict:
+    """{road: {design: metrics}}, all finite.
+
+    Raises
+    ------
+    NonFiniteError
+        Naming the road and design of every run with a non-finite signal or metric.
+    """
+    table, problems = {}, []
+    for road, by_design in results.items():
+        for design, r in by_design.items():
+            try:
+                table.setdefault(road, {})[design] = finite_metrics(r)
+            except NonFiniteError as e:
+                problems += [f"{design} on the {road} road: {p}" for p in e.problems]
+    if problems:
+        raise NonFiniteError(problems)
+    return table
 
 
 def _table(table: dict) -> str:
@@ -108,22 +135,26 @@ def compare(out_dir, fmu_dir, duration: float = 20.0, seed: int = 1, progress: b
     """Run the comparison and write ``time_histories.png`` (Fig. 16), ``lissajous.png``
     (Fig. 17), ``psd.png`` (Fig. 18), ``metrics.md`` and ``metrics.json`` into ``out_dir``.
 
+    Every file is written atomically; ``metrics.json`` is removed before the others are
+    replaced and written last, so it always belongs to the figures and table beside it.
+
     Returns
     -------
     dict
         {road: {design: metrics}}.
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(out_dir)           # a wrong directory fails before the runs
     results = run_all(fmu_dir, duration, seed, progress=progress)
-    table = {road: {d: metrics(r) for d, r in by_design.items()} for road, by_design in results.items()}
+    table = _checked(results)
+    # metrics.json goes first and comes back last: while it exists, the files beside it are its run's.
+    (out / "metrics.json").unlink(missing_ok=True)
     _time_histories(results, out / "time_histories.png")
     _lissajous(results, out / "lissajous.png")
     _psd(results, out / "psd.png")
-    (out / "metrics.json").write_text(json.dumps(table, indent=2) + "\n")
-    (out / "metrics.md").write_text(
-        f"# Paper Sec. 4.2: designs on both roads ({duration:g} s, seed {seed})\n\n"
-        f"ISO 2631-1 weighted (Wk vertical, Wd lateral) and plain RMS of the CoG accelerations "
-        f"after the first {T_SKIP:g} s [m/s²].\n\n" + _table(table))
+    write_atomic(out / "metrics.md",
+                 f"# Paper Sec. 4.2: designs on both roads ({duration:g} s, seed {seed})\n\n"
+                 f"ISO 2631-1 weighted (Wk vertical, Wd lateral) and plain RMS of the CoG accelerations "
+                 f"after the first {T_SKIP:g} s [m/s²].\n\n" + _table(table))
+    write_atomic(out / "metrics.json", json.dumps(table, indent=2, allow_nan=False) + "\n")
     return table
 

@@ -101,10 +101,16 @@ class Table:
     def boolean(self, key: str, default: bool | None = None) -> bool:
         return self._get(key, default, bool, "true or false")
 
-    def integer(self, key: str, default: int | None = None, minimum: int | None = None) -> int:
-        what = "an integer" + (f" >= {minimum}" if minimum is not None else "")
+    def integer(self, key: str, default: int | None = None, minimum: int | None = None,
+                maximum: int | None = None) -> int:
+        """An integer, >= ``minimum`` and <= ``maximum`` where given."""
+        if minimum is not None and maximum is not None:
+            what = f"an integer from {minimum} to {maximum}"
+        else:
+            what = "an integer" + (f" >= {minimum}" if minimum is not None else "") \
+                + (f" <= {maximum}" if maximum is not None else "")
         value = self._get(key, default, int, what)
-        if minimum is not None and value < minimum:
+        if minimum is not None and value < minimum or maximum is not None and value > maximum:
             raise self.error(key, f"{value!r} is not allowed", what)
         return value
 

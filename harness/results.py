@@ -1,17 +1,39 @@
 """Simulation results: recorded time series, the CSV layout fmpy writes, and the metrics."""
 from __future__ import annotations
 
+import hashlib
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from semiactive.iso2631 import weighted_rms
 
+from .store import atomic_file
+
 #: Start of the metrics window [s]: the first second holds the ISO filters' start-up and
 #: the road's fade-in (docs/model.md §7).
 T_SKIP = 1.0
 #: The signals the metrics need.
 METRIC_SIGNALS = ("plant.a_z", "plant.a_y")
+#: Rows converted to text at a time by `write_csv` (bounds its memory to a block).
+CSV_BLOCK = 4096
+
+
+class NonFiniteError(ValueError):
+    """A run's results hold NaN or infinity: the run failed (and JSON has no NaN).
+
+    Attributes
+    ----------
+    problems : list of str
+        ``"plant.a_z = nan from t = 0.012 s"`` per signal, ``"metric az_rms = inf"`` per
+        metric.
+    """
+
+    def __init__(self, problems: list[str]):
+        shown = "; ".join(problems[:6]) + (f"; and {len(problems) - 6} more" if len(problems) > 6 else "")
+        super().__init__(f"non-finite results, the run failed: {shown}")
+        self.problems = problems
 
 
 @dataclass(frozen=True, eq=False)
@@ -51,17 +73,35 @@ class Result:
         return float(self.time[1] - self.time[0])
 
 
-def write_csv(path, result: Result, every: int = 1) -> None:
-    """Write every ``every``-th row in fmpy's layout (``fmpy.util.write_csv``).
+def write_csv(path, result: Result, every: int = 1, before_replace=None) -> str:
+    """Write every ``every``-th row in fmpy's layout (``fmpy.util.write_csv``), atomically.
 
     A header of quoted names, ``"time"`` first, then one row per time, values
     comma-separated in the shortest form that reads back to the same double (what
-    fmpy's ``str(numpy.float64)`` gives).
+    fmpy's ``str(numpy.float64)`` gives). The file appears under ``path`` only when
+    complete (`harness.store.atomic_file`): ``fmpy.util.read_csv`` reads a cut-off CSV
+    without complaint, so a killed write must not leave one under the final name.
+    ``before_replace`` is called once the file is complete, right before it replaces
+    ``path`` (`harness.store.atomic_file`).
+
+    Returns
+    -------
+    str
+        SHA-256 (hex) of the file written.
     """
-    rows = np.column_stack([result.time, result.values])[::every]
-    with open(path, "w") as f:
-        f.write(",".join(f'"{n}"' for n in ("time", *result.names)) + "\n")
-        f.writelines(",".join(map(repr, row)) + "\n" for row in rows.tolist())
+    digest = hashlib.sha256()
+    rows = range(0, len(result.time), every)
+    with atomic_file(path, before_replace=before_replace) as f:
+        def write(text: str) -> None:
+            f.write(text)
+            digest.update(text.encode())
+        write(",".join(f'"{n}"' for n in ("time", *result.names)) + "\n")
+        for start in range(0, len(rows), CSV_BLOCK):      # a block at a time: no text copy of the run
+            index = rows[start:start + CSV_BLOCK]
+            block = np.column_stack([result.time[index.start:index.stop:every],
+                                     result.values[index.start:index.stop:every]])
+            write("".join(",".join(map(repr, row)) + "\n" for row in block.tolist()))
+    return digest.hexdigest()
 
 
 def metrics(result: Result) -> dict:
@@ -85,3 +125,32 @@ def metrics(result: Result) -> dict:
         "ay_rms": float(np.sqrt(np.mean(a_y[skip:] ** 2))),
         **result.info,
     }
+
+
+def non_finite_signals(result: Result) -> list[str]:
+    """``"name = value from t = ... s"`` of every column holding NaN or infinity, by the
+    time it first does (the first is where the run went wrong)."""
+    bad = ~np.isfinite(result.values)
+    columns = np.flatnonzero(bad.any(axis=0))
+    first = bad[:, columns].argmax(axis=0)
+    return [f"{result.names[c]} = {float(result.values[k, c])!r} from t = {result.time[k]:g} s"
+            for k, c in sorted(zip(first.tolist(), columns.tolist()))]
+
+
+def finite_metrics(result: Result) -> dict:
+    """`metrics` of a run whose recorded signals and metrics are all finite.
+
+    Raises
+    ------
+    NonFiniteError
+        Naming each non-finite signal (with the time it first is) or, for finite signals
+        whose metric overflows, the metric.
+    """
+    problems = non_finite_signals(result)
+    if problems:
+        raise NonFiniteError(problems)
+    values = metrics(result)
+    problems = [f"metric {k} = {v!r}" for k, v in values.items() if isinstance(v, float) and not math.isfinite(v)]
+    if problems:
+        raise NonFiniteError(problems)
+    return values

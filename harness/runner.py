@@ -4,6 +4,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import tempfile
 import time as clock
 import zipfile
@@ -18,15 +19,22 @@ from semiactive.controller import DiscreteController, HinfRuntime, PassiveContro
 from semiactive.plant import PLANT_OUTPUT_NAMES, DiscretePlant
 from semiactive.road import RoadInput, RoadProfile
 
+from .config import ConfigError
 from .master import simulate, step_count
-from .results import METRIC_SIGNALS, Result, metrics, write_csv
+from .results import METRIC_SIGNALS, Result, finite_metrics, write_csv
 from . import structure
 from .scenario import Scenario
+from .store import output_dir, write_atomic
 from .structure import is_structure_file
 from .system import System, load_system
 
 log = logging.getLogger(__name__)
 CONTROLLER_FMU = "HinfController.fmu"
+#: Bytes the recording of one run may take: (steps + 1) x recorder columns x 8. The
+#: master's recorder holds a row of its bus (connected and recorded outputs) per step
+#: and the run's result a copy of the recorded columns; a longer run is refused before
+#: it starts instead of ending in a MemoryError (docs/cosimulation.md, bounds).
+RECORDING_BUDGET = 2 * 1024 ** 3
 
 
 def resolve_system(scenario: Scenario, fmu_dir) -> System:
@@ -43,6 +51,44 @@ def resolve_system(scenario: Scenario, fmu_dir) -> System:
 
 def _record(scenario: Scenario):
     return "all" if scenario.record == "all" else tuple(dict.fromkeys((*scenario.record, *METRIC_SIGNALS)))
+
+
+def _recorder_columns(scenario: Scenario, system: System, directory) -> int:
+    """Columns the master records per step for the scenario: its bus (at most every
+    connection's source and every recorded variable) plus the result's copy of the
+    recorded ones. ``record = "all"`` counts the Real inputs and outputs of the FMUs
+    found in ``directory`` (a missing one fails later, naming itself)."""
+    record = _record(scenario)
+    if record == "all":
+        recorded = 0
+        for c in system.components:
+            path = Path(directory) / c.fmu
+            if path.is_file():
+                recorded += sum(1 for v in read_model_description(str(path)).modelVariables
+                                if v.causality in ("input", "output") and v.type == "Real")
+        return 2 * recorded
+    sources = {c.source for c in system.connections}
+    return len(sources | set(record)) + len(record)
+
+
+def check_recording(scenario: Scenario, columns: int, budget: int = RECORDING_BUDGET) -> None:
+    """Refuse a scenario whose recording of ``columns`` doubles per step exceeds ``budget`` bytes.
+
+    Raises
+    ------
+    ConfigError
+        For key ``duration``, naming the steps, the size and the longest allowed duration.
+    """
+    ratio = scenario.duration / scenario.step
+    steps_allowed = budget // (8 * max(columns, 1)) - 1
+    if math.isfinite(ratio) and (round(ratio) + 1) * columns * 8 <= budget:
+        return
+    size = f"{(ratio + 1) * columns * 8 / 1024 ** 3:.3g} GiB" if math.isfinite(ratio) else "unbounded"
+    raise ConfigError(scenario.source, "duration",
+                      f"{scenario.duration:g} s is {ratio:.3g} steps of {scenario.step:g} s; recording "
+                      f"{columns} columns of them takes {size}",
+                      f"at most {steps_allowed} steps: duration <= {steps_allowed * scenario.step:g} s at "
+                      f"this step and recording (a recording budget of {budget / 1024 ** 3:g} GiB)")
 
 
 @contextlib.contextmanager
@@ -65,6 +111,7 @@ def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None 
     with _system_and_fmus(scenario, fmu_dir) as (system, directory):
         if scheme is not None:
             system = replace(system, scheme=scheme)
+        check_recording(scenario, _recorder_columns(scenario, system, directory))
         return simulate(system, directory, scenario.duration, step=scenario.step,
                         parameters=scenario.parameters(system), record=_record(scenario),
                         events=scenario.events, progress=progress)
@@ -100,6 +147,8 @@ def reference(scenario: Scenario, fmu_dir=None, scheme: str = "gauss-seidel") ->
         The co-simulation's coupling scheme to reproduce.
     """
     t_wall = clock.perf_counter()
+    # The loop's outputs, the commands, and this function's columns and their stack.
+    check_recording(scenario, 2 * (len(PLANT_OUTPUT_NAMES) + 16))
     p = scenario.plant_params()
     n = step_count(0.0, scenario.duration, scenario.step)
     plant = DiscretePlant(p, scenario.step)
@@ -122,12 +171,27 @@ def reference(scenario: Scenario, fmu_dir=None, scheme: str = "gauss-seidel") ->
 
 def write_outputs(result: Result, scenario: Scenario, out_dir) -> dict:
     """Write ``timeseries.csv`` (the scenario's recorded variables, every ``record.every``-th
-    row) and ``metrics.json`` into ``out_dir``; returns the metrics."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    names = result.names if scenario.record == "all" else scenario.record
-    write_csv(out / "timeseries.csv", result.select(names), scenario.every)
-    values = {**metrics(result), "design": scenario.design, "road": scenario.road.phase,
+    row) and ``metrics.json`` into ``out_dir``; returns the metrics.
+
+    Each file is written atomically, the metrics last and with the SHA-256 of the CSV
+    (``timeseries_sha256``); an old ``metrics.json`` is removed once the new CSV is
+    complete, right before it replaces the old. So a ``metrics.json`` always describes
+    the ``timeseries.csv`` beside it, and a run killed while writing leaves the old pair,
+    the new pair, or a whole CSV without metrics -- never a cut-off CSV.
+
+    Raises
+    ------
+    NonFiniteError
+        If a recorded signal or a metric is NaN or infinite; nothing is written then.
+    OutputError
+        If ``out_dir`` is not a writable directory.
+    """
+    values = {**finite_metrics(result), "design": scenario.design, "road": scenario.road.phase,
               "scenario": scenario.source}
-    (out / "metrics.json").write_text(json.dumps(values, indent=2) + "\n")
+    out = output_dir(out_dir)
+    names = result.names if scenario.record == "all" else scenario.record
+    metrics_file = out / "metrics.json"
+    values["timeseries_sha256"] = write_csv(out / "timeseries.csv", result.select(names), scenario.every,
+                                            before_replace=lambda: metrics_file.unlink(missing_ok=True))
+    write_atomic(metrics_file, json.dumps(values, indent=2, allow_nan=False) + "\n")
     return values

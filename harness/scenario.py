@@ -27,6 +27,10 @@ PLANT_KEYS = tuple(name for name in FLAT_FIELDS if name != "V")
 #: Controller parameters a scenario may set; its damping range and passive damping are
 #: the plant's (``plant.C_f``, ...), so that both always agree.
 CONTROLLER_KEYS = ("v_eps",)
+#: Largest road seed: the Road FMU's ``seed`` is an fmi2Integer (32-bit signed), which
+#: would wrap a larger one, and the co-simulation and the monolithic reference would
+#: run different roads.
+SEED_MAX = 2 ** 31 - 1
 _TOP = ("description", "system", "design", "speed", "duration", "step", "road", "plant",
         "controller", "record", "events")
 _ROAD = ("phase", "class", "seed", "fade_in")
@@ -125,7 +129,7 @@ class Scenario:
             step=top.number("step", cls.step, minimum=0.0, strict=True),
             road=Road(phase=road.string("phase", Road.phase, PHASES),
                       road_class=road.string("class", Road.road_class, ROAD_CLASSES),
-                      seed=road.integer("seed", Road.seed, minimum=0),
+                      seed=road.integer("seed", Road.seed, minimum=0, maximum=SEED_MAX),
                       fade_in=road.number("fade_in", Road.fade_in, minimum=0.0)),
             plant={name: (plant.boolean(name) if isinstance(FLAT_FIELDS[name][1].default, bool)
                           else plant.number(name, finite=False)) for name in plant.data},

@@ -6,6 +6,13 @@ lives in ``DIR/runs/<key>.json``. Every file is written atomically (a temporary 
 the same directory, then ``os.replace``), so an interrupted study leaves only complete
 records behind and resumes from them.
 
+A record that cannot be used -- not JSON (cut off, edited), not a record, or one whose
+key or spec is not the run its file name says (copied under another run's key) -- is
+not trusted: `RunStore.get` logs a warning naming the file and the reason, moves the
+file into ``DIR/runs/rejected/`` and treats the run as not done, so it runs again. A
+record that JSON cannot hold (a NaN or infinite result) is stored as a failed run
+whose error says which values (`RunStore.put`).
+
 A key covers a run's parameters: where the FMUs sit is not part of a spec (the same
 study may run from another build directory or host; the record names the directory it
 ran with), nor is the code inside them. After a change of the model, start the study
@@ -15,14 +22,30 @@ directory do not corrupt it (each file is replaced whole), they only duplicate w
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
+import math
 import os
 import tempfile
+from datetime import datetime, timezone
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 #: Record statuses: the run produced its result, or it raised (type and message kept).
 OK, FAILED = "ok", "failed"
+#: The error type of a record stored as failed because JSON cannot hold its result.
+UNSTORABLE = "UnstorableResult"
+#: The process's umask, read once (reading it means setting it): files written through
+#: a temporary file get the mode a plain ``open`` gives, not mkstemp's 0600.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
+
+class OutputError(OSError):
+    """An output directory that cannot be used: a file is in its place, or it is not writable."""
 
 
 def canonical(spec: dict) -> str:
@@ -43,25 +66,92 @@ def run_key(spec: dict) -> str:
     return hashlib.sha256(canonical(spec).encode()).hexdigest()
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` atomically: readers see the old file or the new, never a part."""
+def output_dir(path) -> Path:
+    """``path`` as a directory the harness can write into, created if missing.
+
+    Checked before a run or study starts, so that a wrong ``--out`` fails at once and not
+    after the simulation.
+
+    Raises
+    ------
+    OutputError
+        If ``path`` (or a parent) is a file, or files cannot be created in it.
+    """
+    path = Path(path)
+    allowed = "a directory (created if missing) in which files can be created"
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"output directory {path}: is a file, not a directory; allowed: {allowed}")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix=".write_test.")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise OutputError(f"output directory {path}: cannot be written ({e.strerror or e}); "
+                          f"allowed: {allowed}") from None
+    return path
+
+
+@contextlib.contextmanager
+def atomic_file(path, mode: str = "w", before_replace=None):
+    """An open file that becomes ``path`` only when the ``with`` block ends without error.
+
+    It is a temporary file in the same directory (same file system: ``os.replace`` is
+    atomic), flushed and fsynced before the replace, so readers of ``path`` see the old
+    file or the whole new one, never a part; after an error it is removed. A process
+    killed inside the block leaves the old ``path`` and a hidden ``.NAME.*.tmp``.
+    ``before_replace``, if given, is called right before the replace (when the new file
+    is complete), e.g. to remove a file that describes the old one.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        os.fchmod(fd, 0o666 & ~_UMASK)
+        with os.fdopen(fd, mode) as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
+        if before_replace is not None:
+            before_replace()
         os.replace(tmp, path)
     except BaseException:
-        os.unlink(tmp)
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
         raise
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: readers see the old file or the new, never a part."""
+    with atomic_file(path) as f:
+        f.write(text)
 
 
 def write_json(path: Path, data) -> None:
     """`write_atomic` of ``data`` as indented JSON (NaN refused: JSON has none)."""
     write_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
+
+
+def non_finite(data, where: str = "") -> list[str]:
+    """``"path = value"`` of every NaN or infinite float in nested dicts and lists."""
+    if isinstance(data, float):
+        return [] if math.isfinite(data) else [f"{where or 'value'} = {data!r}"]
+    if isinstance(data, dict):
+        return [p for k, v in data.items() for p in non_finite(v, f"{where}.{k}" if where else str(k))]
+    if isinstance(data, (list, tuple)):
+        return [p for i, v in enumerate(data) for p in non_finite(v, f"{where}[{i}]")]
+    return []
+
+
+def finite_or_none(data):
+    """``data`` with every NaN or infinite float replaced by None (JSON ``null``)."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: finite_or_none(v) for k, v in data.items()}
+    if isinstance(data, (list, tuple)):
+        return [finite_or_none(v) for v in data]
+    return data
 
 
 class RunStore:
@@ -70,29 +160,89 @@ class RunStore:
     Parameters
     ----------
     root : str or Path
-        The study directory; records go to ``root/runs/``.
+        The study directory; records go to ``root/runs/``, records set aside to
+        ``root/runs/rejected/``.
     """
 
     def __init__(self, root):
         self.dir = Path(root) / "runs"
         self.dir.mkdir(parents=True, exist_ok=True)
+        self.rejected = self.dir / "rejected"
 
     def path(self, spec: dict) -> Path:
         return self.dir / f"{run_key(spec)}.json"
 
     def get(self, spec: dict) -> dict | None:
-        """The stored record of a run, or None if it has not finished."""
+        """The stored record of a run, or None if it has not finished.
+
+        A record file that is not a complete record of this very run is set aside
+        (`reject`) and None returned: the run is done again.
+        """
+        path = self.path(spec)
         try:
-            with open(self.path(spec)) as f:
-                return json.load(f)
+            text = path.read_text()
         except FileNotFoundError:
             return None
+        problem = self._problem(text, path.stem)
+        if problem is None:
+            return json.loads(text)
+        self.reject(path, problem)
+        return None
 
-    def put(self, record: dict) -> Path:
-        """Store a record (it carries its ``spec``); returns its file."""
-        path = self.path(record["spec"])
-        write_json(path, record)
-        return path
+    @staticmethod
+    def _problem(text: str, key: str) -> str | None:
+        """Why ``text`` is not a usable record of the run with ``key``, None if it is."""
+        try:
+            record = json.loads(text)
+        except ValueError as e:         # JSONDecodeError, or a bad byte (UnicodeDecodeError)
+            return f"not valid JSON ({e}; cut off or edited)"
+        if not isinstance(record, dict) or not {"key", "spec", "status"} <= set(record):
+            return "not a run record (needs key, spec and status)"
+        if record["status"] not in (OK, FAILED):
+            return f"status {record['status']!r} is not {OK!r} or {FAILED!r}"
+        if record["status"] == OK and "result" not in record or record["status"] == FAILED and "error" not in record:
+            return f"a {record['status']!r} record without its {'result' if record['status'] == OK else 'error'}"
+        if record["key"] != key:
+            return f"its key {str(record['key'])[:12]}... is not the file's {key[:12]}... (copied from another run)"
+        try:
+            spec_key = run_key(record["spec"])
+        except (TypeError, ValueError) as e:
+            return f"its spec has no canonical JSON ({e})"
+        if spec_key != key:
+            return f"its spec is that of run {spec_key[:12]}..., not of the file's {key[:12]}... (copied or edited)"
+        return None
+
+    def reject(self, path: Path, reason: str) -> Path | None:
+        """Move the record file ``path`` into ``rejected/`` (with the time it was set aside
+        in its name) and log a warning naming it and ``reason``; returns the new path, or
+        None if another process moved it first."""
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+        self.rejected.mkdir(exist_ok=True)
+        target = self.rejected / f"{path.stem}.{stamp}.{os.getpid()}.json"
+        try:
+            os.replace(path, target)
+        except FileNotFoundError:
+            return None
+        log.warning("run record %s set aside as %s: %s; the run is done again", path, target, reason)
+        return target
+
+    def put(self, record: dict) -> dict:
+        """Store a record (it carries its ``spec``); returns the record as stored.
+
+        A record JSON cannot hold (a NaN or infinite result, a value of no JSON type) is
+        stored as a failed run instead, its error (type `UNSTORABLE`) naming the values.
+        """
+        try:
+            text = json.dumps(record, indent=1, allow_nan=False)
+        except (ValueError, TypeError) as e:
+            bad = non_finite(record) if isinstance(e, ValueError) else []
+            message = (f"result not stored: JSON has no {', '.join(bad) or 'form for it'}" if bad
+                       else f"result not stored: {e}")
+            record = {k: v for k, v in record.items() if k not in ("result", "error")}
+            record.update(status=FAILED, error={"type": UNSTORABLE, "message": message, "traceback": ""})
+            text = json.dumps(record, indent=1, allow_nan=False)
+        write_atomic(self.path(record["spec"]), text + "\n")
+        return record
 
     def __len__(self) -> int:
         return sum(1 for _ in self.dir.glob("*.json"))

@@ -68,9 +68,9 @@ from semiactive.vehicle import passive_model
 
 from . import compare, runner
 from .config import read_toml
-from .results import T_SKIP, metrics
+from .results import T_SKIP, NonFiniteError, finite_metrics
 from .scenario import Scenario
-from .store import FAILED, OK, RunStore, run_key, write_atomic, write_json
+from .store import FAILED, OK, RunStore, finite_or_none, output_dir, run_key, write_atomic, write_json
 
 log = logging.getLogger(__name__)
 
@@ -160,6 +160,12 @@ def run_one(scenario: dict, fmu_dir, controller_fmu=None) -> dict:
         The harness's metrics (``az_wk_rms``, ``ay_wd_rms``, ``az_rms``, ``ay_rms``,
         ``steps``, ``wall_time_s``, ``step_time_s``) and the RMS of the roll acceleration
         ``a_phi_rms`` [rad/s^2] and of the roll angle ``phi_rms`` [rad] after `T_SKIP`.
+
+    Raises
+    ------
+    NonFiniteError
+        If a recorded signal or a metric is NaN or infinite (the run fails: its record
+        names the signal and the time it went non-finite).
     """
     s = Scenario.from_data(scenario, "study run")
     with tempfile.TemporaryDirectory(prefix="study_fmus_") as tmp:
@@ -169,9 +175,13 @@ def run_one(scenario: dict, fmu_dir, controller_fmu=None) -> dict:
             os.symlink(Path(controller_fmu).resolve(), Path(tmp, runner.CONTROLLER_FMU))
             fmu_dir = tmp
         result = runner.run(s, fmu_dir)
+    values = finite_metrics(result)
     skip = int(round(T_SKIP / result.step))
     roll = {f"{n.split('.')[1]}_rms": float(np.sqrt(np.mean(result[n][skip:] ** 2))) for n in ROLL_SIGNALS}
-    return {**metrics(result), **roll}
+    overflow = [f"metric {k} = {v!r}" for k, v in roll.items() if not math.isfinite(v)]
+    if overflow:
+        raise NonFiniteError(overflow)
+    return {**values, **roll}
 
 
 def controller_fmu(controller, dest: Path) -> Path:
@@ -181,7 +191,9 @@ def controller_fmu(controller, dest: Path) -> Path:
     shipped the same way, one FMU per design, so the co-simulation runs exactly the FMU a
     user would get. pythonfmu's builder runs in a fresh interpreter: in a process that
     has loaded a pythonfmu FMU (a Dask worker), ``import pythonfmu`` yields the copy
-    embedded in that FMU, which has no binaries to package. Written atomically.
+    embedded in that FMU, which has no binaries to package. Then, as build_fmu.build
+    does, the Linux binary becomes the project's loader (build_fmu.install_loader, which
+    needs no pythonfmu). Written atomically.
 
     Raises
     ------
@@ -201,6 +213,10 @@ def controller_fmu(controller, dest: Path) -> Path:
                                 str(tmp / "controllers")], capture_output=True, text=True)
         if build.returncode:
             raise RuntimeError(f"pythonfmu build of the controller FMU failed:\n{build.stdout}{build.stderr}")
+        if str(ROOT) not in sys.path:
+            sys.path.insert(0, str(ROOT))
+        from build_fmu import install_loader     # the binary every FMU of the project ships
+        install_loader(tmp / "fmu" / "HinfController.fmu")
         dest.mkdir(parents=True, exist_ok=True)
         staged = dest / ".HinfController.fmu.tmp"
         shutil.copyfile(tmp / "fmu" / "HinfController.fmu", staged)
@@ -293,12 +309,17 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
 
 @dataclass
 class Execution:
-    """What `execute` did: the records by key and the counts."""
+    """What `execute` did (or has done so far): the records by key and the counts.
+
+    ``planned`` is the number of runs asked for, syntheses included; ``records`` holds
+    the finished ones, ``reused`` of them from the store and ``executed`` run now.
+    """
 
     records: dict[str, dict] = field(default_factory=dict)
     reused: int = 0
     executed: int = 0
     wall_s: float = 0.0
+    planned: int = 0
 
     def get(self, spec: dict) -> dict:
         return self.records[run_key(spec)]
@@ -315,12 +336,15 @@ class Execution:
 
 
 def execute(specs, out_dir, client, fmu_dir, *, retry_failed: bool = False, label: str = "runs",
-            progress: bool = True) -> Execution:
+            progress: bool = True, on_record=None) -> Execution:
     """Run every spec without a stored record as a Dask task; store each record as it finishes.
 
     The syntheses the co-simulations need are added (and run first: a co-simulation task
     depends on its synthesis task). Tasks receive paths, never FMU objects: the FMUs load
     inside the worker processes, and every worker must see ``fmu_dir`` and ``out_dir``.
+    A stored record that is unreadable or not its run's is set aside and the run done
+    again; a result the store cannot hold (NaN) is stored as a failed run
+    (`harness.store.RunStore`), so one bad run never stops the others.
 
     Parameters
     ----------
@@ -337,6 +361,9 @@ def execute(specs, out_dir, client, fmu_dir, *, retry_failed: bool = False, labe
         Progress-bar label.
     progress : bool
         Show a tqdm progress bar over the finished runs.
+    on_record : callable, optional
+        Called with the `Execution` so far once the stored records are read and after
+        every record stored (`run_study` writes the progress to ``study.json``).
 
     Returns
     -------
@@ -351,6 +378,7 @@ def execute(specs, out_dir, client, fmu_dir, *, retry_failed: bool = False, labe
             wanted.setdefault(run_key(spec["synthesis"]), spec["synthesis"])
     for spec in specs:
         wanted.setdefault(run_key(spec), spec)
+    done.planned = len(wanted)
 
     futures, submitted = {}, {}
     for key, spec in wanted.items():        # syntheses first: co-simulations depend on them
@@ -365,6 +393,8 @@ def execute(specs, out_dir, client, fmu_dir, *, retry_failed: bool = False, labe
         futures[future], submitted[key] = spec, future
 
     log.info("%s: %d stored, %d to run", label, done.reused, len(futures))
+    if on_record:
+        on_record(done)
     bar = tqdm(as_completed(futures), total=len(futures), desc=label, unit="run", disable=not progress,
                smoothing=0.1)
     for future in bar:
@@ -373,11 +403,14 @@ def execute(specs, out_dir, client, fmu_dir, *, retry_failed: bool = False, labe
             rec = future.result()
         else:                       # the task did not return: e.g. its worker died (KilledWorker)
             rec = record(spec, status=FAILED, error=error_info(future.exception()))
-        store.put(rec)
+        rec = store.put(rec)            # as stored: a result JSON cannot hold becomes a failure
         done.records[rec["key"]] = rec
         done.executed += 1
         if rec["status"] != OK:
             bar.write(f"{label}: run {rec['key'][:12]} failed: {_brief(rec['error'])}")
+        if on_record:
+            done.wall_s = time.perf_counter() - start
+            on_record(done)
     done.wall_s = time.perf_counter() - start
     return done
 
@@ -890,6 +923,12 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
               progress: bool = True) -> dict:
     """Run a study: its missing runs on Dask, then ``study.json``, figures and ``summary.md``.
 
+    ``study.json`` and ``summary.md`` are rewritten (atomically) once the stored records
+    are read and after every finished run, marked ``"complete": false``, with the counts
+    so far and no results: a study killed midway leaves files that describe the runs
+    done. At the end they get the results and ``"complete": true``. A non-finite value
+    in the results (a failed run's) is written as ``null``.
+
     Parameters
     ----------
     study : FrequencyResponse, Damping, Kw2 or Comparison
@@ -906,32 +945,46 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
     Returns
     -------
     dict
-        The content of ``study.json``: study, parameters, run counts (total, ok, failed,
-        reused, executed), timing (``execute_s`` of this invocation, ``runs_elapsed_s``
-        summed over all records), results and failures (spec, error type and message).
+        The content of ``study.json``: study, quick, complete, parameters, run counts
+        (total, done, ok, failed, reused, executed), timing (``execute_s`` of this
+        invocation, ``runs_elapsed_s`` summed over all records), results and failures
+        (spec, error type and message).
+
+    Raises
+    ------
+    OutputError
+        If ``out_dir`` is not a writable directory (before any run).
     """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(out_dir)
     start = time.perf_counter()
     specs = study.runs()
+
+    def write(runs: Execution, results=None, summary: str | None = None) -> dict:
+        failures = runs.failures
+        done = len(runs.records)
+        complete = summary is not None
+        doc = {"study": study.name, "quick": quick, "complete": complete, "parameters": asdict(study),
+               "runs": {"total": runs.planned, "done": done, "ok": done - len(failures), "failed": len(failures),
+                        "reused": runs.reused, "executed": runs.executed},
+               "timing": {"execute_s": runs.wall_s, "total_s": time.perf_counter() - start,
+                          "runs_elapsed_s": sum(r.get("elapsed_s", 0.0) for r in runs.records.values())},
+               "results": finite_or_none(results), "failures": failures}
+        write_json(out / "study.json", doc)
+        failed = [f"- `{f['key'][:12]}`: {_brief(f['error'])}" for f in failures]
+        counts = (f"{done} of {runs.planned} runs done: {doc['runs']['ok']} ok, {len(failures)} failed "
+                  f"({runs.reused} reused from {out / 'runs'}, {runs.executed} executed in {runs.wall_s:.1f} s).")
+        body = [summary] if complete else [
+            "**Incomplete**: the study is running or was interrupted; run the same command again to "
+            "finish it (the finished runs are reused)."]
+        write_atomic(out / "summary.md", "\n".join([
+            f"# Study {study.name}{' (quick)' if quick else ''}{'' if complete else ' (incomplete)'}", "",
+            counts, "", *body, *(["", "## Failed runs", "", *failed] if failed else [])]) + "\n")
+        return doc
+
     runs = execute(specs, out, client, fmu_dir, retry_failed=retry_failed, label=study.name,
-                   progress=progress) if specs else Execution()
+                   progress=progress, on_record=write) if specs else Execution()
     results, summary = study.report(runs, out)
-    failures = runs.failures
-    doc = {"study": study.name, "quick": quick, "parameters": asdict(study),
-           "runs": {"total": len(runs.records), "ok": len(runs.records) - len(failures),
-                    "failed": len(failures), "reused": runs.reused, "executed": runs.executed},
-           "timing": {"execute_s": runs.wall_s, "total_s": time.perf_counter() - start,
-                      "runs_elapsed_s": sum(r.get("elapsed_s", 0.0) for r in runs.records.values())},
-           "results": results, "failures": failures}
-    write_json(out / "study.json", doc)
-    failed = [f"- `{f['key'][:12]}`: {_brief(f['error'])}" for f in failures]
-    write_atomic(out / "summary.md", "\n".join([
-        f"# Study {study.name}{' (quick)' if quick else ''}", "",
-        f"{doc['runs']['total']} runs: {doc['runs']['ok']} ok, {len(failures)} failed "
-        f"({runs.reused} reused from {out / 'runs'}, {runs.executed} executed in {runs.wall_s:.1f} s).", "",
-        summary, *(["", "## Failed runs", "", *failed] if failed else [])]) + "\n")
-    return doc
+    return write(runs, results, summary)
 
 
 # -- Benchmark ----------------------------------------------------------------------------

@@ -1,6 +1,8 @@
-"""Studies on Dask: each study in --quick mode, resume after a kill, failure isolation, and a
-study on a real scheduler with two workers started here."""
+"""Studies on Dask: each study in --quick mode, resume after a kill (and past a damaged
+record), failure isolation (NaN results included), and a study on a real scheduler with
+two workers started here."""
 import json
+import math
 import os
 import signal
 import subprocess
@@ -12,9 +14,11 @@ import numpy as np
 import pytest
 from distributed import Client
 
-from harness.store import FAILED, OK, RunStore
+from harness import studies
+from harness.results import NonFiniteError, Result
+from harness.store import FAILED, OK, UNSTORABLE, RunStore
 from harness.studies import (Comparison, Damping, FrequencyResponse, Kw2, antiphase_response, cosim_spec,
-                             dask_client, execute, main, run_study, scenario_data)
+                             dask_client, execute, main, run_one, run_study, scenario_data)
 from semiactive.parameters import PlantParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,7 +67,8 @@ def test_frequency_response_pade_matches_exact_delay_at_low_frequency(tmp_path):
 
 def test_damping_quick_runs_every_grid_point_in_the_workers(tmp_path, fmu_dir, client):
     doc = run_study(Damping().quick(), tmp_path, client, fmu_dir, quick=True)
-    assert doc["runs"] == {"total": 20, "ok": 20, "failed": 0, "reused": 0, "executed": 20}
+    assert doc["complete"] and doc["runs"] == {"total": 20, "done": 20, "ok": 20, "failed": 0, "reused": 0,
+                                               "executed": 20}
     r = doc["results"]
     total = np.array(r["sum"])
     assert total.shape == (3, 3)
@@ -116,9 +121,46 @@ def test_a_failing_run_is_recorded_and_the_others_finish(tmp_path, fmu_dir, clie
     assert (retried.reused, retried.executed) == (2, 2)
 
 
+def test_a_run_whose_result_json_cannot_hold_is_stored_as_failed(tmp_path, client, monkeypatch):
+    # The task runs in the workers: a local function travels there by value (cloudpickle).
+    def task(spec, fmu_dir, out_dir, upstream=None):
+        return {"az_rms": math.nan if spec["scenario"]["road"]["seed"] == 2 else 0.5}
+    monkeypatch.setitem(studies.TASKS, "cosim", task)
+    specs = [cosim_spec(scenario_data("antiphase", 2.0, seed=seed)) for seed in (1, 2, 3)]
+    done = execute(specs, tmp_path, client, "unused", progress=False)
+    assert [done.get(s)["status"] for s in specs] == [OK, FAILED, OK]
+    error = done.get(specs[1])["error"]
+    assert error["type"] == UNSTORABLE and error["message"] == "result not stored: JSON has no result.az_rms = nan"
+    assert RunStore(tmp_path).get(specs[1]) == done.get(specs[1]) and len(RunStore(tmp_path)) == 3
+
+
+def test_a_run_with_non_finite_signals_fails_naming_them(monkeypatch):
+    def nan_run(scenario, fmu_dir, **kwargs):
+        values = np.zeros((2001, 4))
+        values[700:, 1] = math.nan
+        return Result(np.arange(2001) * 1e-3, ("plant.a_z", "plant.a_y", "plant.a_phi", "plant.phi"), values)
+    monkeypatch.setattr(studies.runner, "run", nan_run)
+    with pytest.raises(NonFiniteError, match=r"plant\.a_y = nan from t = 0\.7 s"):
+        run_one(scenario_data("antiphase", 2.0), "unused")
+
+
+def test_a_study_with_failed_runs_writes_null_for_their_values(tmp_path, client, monkeypatch):
+    # The paper's design point fails: its sum, and its distance to the minimum, are NaN.
+    def task(spec, fmu_dir, out_dir, upstream=None):
+        plant = spec["scenario"]["plant"]
+        if (plant["C_f"], plant["C_r"]) == (2000.0, 1300.0):
+            raise RuntimeError("this point fails")
+        return {"az_wk_rms": plant["C_f"] / 1e4, "ay_wd_rms": plant["C_r"] / 1e4}
+    monkeypatch.setitem(studies.TASKS, "cosim", task)
+    doc = run_study(Damping().quick(), tmp_path, client, "unused", quick=True, progress=False)
+    assert doc["runs"]["failed"] == 2 and doc["results"]["paper_point"]["sum"] is None
+    stored = json.loads((tmp_path / "study.json").read_text(), parse_constant=lambda name: pytest.fail(name))
+    assert stored["complete"] and stored["results"]["paper_point"]["az_wk_rms"] is None
+
+
 def test_an_interrupted_study_resumes_without_redoing_finished_runs(tmp_path, fmu_dir):
     out = tmp_path / "study"
-    command = [sys.executable, "-m", "harness.studies", "damping", "--quick", "--out", str(out),
+    command = [sys.executable, "-m", "harness", "study", "damping", "--quick", "--out", str(out),
                "--fmus", str(fmu_dir), "--workers", "1", "--no-progress"]
     process = subprocess.Popen(command, cwd=ROOT, env=ENV, start_new_session=True,
                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -128,14 +170,29 @@ def test_an_interrupted_study_resumes_without_redoing_finished_runs(tmp_path, fm
     os.killpg(process.pid, signal.SIGKILL)            # the study, its scheduler and its worker
     process.wait()
     before = stored(out)
-    assert 3 <= len(before) < 20 and not (out / "study.json").exists()
+    assert 3 <= len(before) < 20
+    for name in before:                               # every record whole, under its own key
+        record = json.loads((out / "runs" / name).read_text())
+        assert record["key"] == name.removesuffix(".json") and record["status"] == OK
+    # study.json tells the runs done so far (the kill may fall between a record and it).
+    progress = json.loads((out / "study.json").read_text())
+    assert not progress["complete"] and progress["results"] is None
+    assert progress["runs"]["total"] == 20 and len(before) - 1 <= progress["runs"]["done"] <= len(before)
+    assert "(incomplete)" in (out / "summary.md").read_text()
 
-    subprocess.run(command, cwd=ROOT, env=ENV, check=True, capture_output=True)
+    # One record cut off by hand: set aside with a warning naming it, and run again.
+    damaged = out / "runs" / sorted(before)[0]
+    damaged.write_text(damaged.read_text()[:40])
+    rerun = subprocess.run(command, cwd=ROOT, env=ENV, check=True, capture_output=True, text=True)
+    assert f"run record {damaged} set aside" in rerun.stderr and "not valid JSON" in rerun.stderr
+    assert [p.name.startswith(damaged.stem) for p in (out / "runs" / "rejected").iterdir()] == [True]
     after = stored(out)
     assert len(after) == 20
-    assert {name: after[name] for name in before} == before                   # not rewritten
-    runs = json.loads((out / "study.json").read_text())["runs"]
-    assert (runs["reused"], runs["executed"]) == (len(before), 20 - len(before))
+    kept = {name: before[name] for name in before if name != damaged.name}
+    assert {name: after[name] for name in kept} == kept                         # not rewritten
+    assert json.loads(damaged.read_text())["status"] == OK
+    doc = json.loads((out / "study.json").read_text())
+    assert doc["complete"] and (doc["runs"]["reused"], doc["runs"]["executed"]) == (len(kept), 20 - len(kept))
 
 
 def test_a_study_on_a_real_scheduler_with_two_workers(tmp_path, fmu_dir):
