@@ -37,6 +37,13 @@ def fmi_floor(calls, repeat: int = 5, steps: int = 20000) -> float:
         # Built in a child process: an FMU loaded here may shadow this process's pythonfmu.
         subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(FLOOR_SOURCE), "-d", tmp],
                        check=True, capture_output=True)
+        # The loader every FMU of the project ships (build_fmu.install_loader): the floor
+        # then includes its forwarding, as the co-simulation's FMUs do.
+        root = str(Path(__file__).resolve().parents[1])
+        if root not in sys.path:
+            sys.path.insert(0, root)
+        from build_fmu import install_loader
+        install_loader(Path(tmp) / "FmiFloor.fmu")
         with Slave(Path(tmp) / "FmiFloor.fmu", "floor") as slave:
             slave.instantiate()
             slave.enter_initialization()

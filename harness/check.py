@@ -549,8 +549,9 @@ def _capabilities_and_binary(root, names: set[str], read) -> tuple[list[str], li
         problems.append(f"binary: {so} is missing; the FMU has binaries for "
                         f"{', '.join(platforms) or 'no platform'}")
     else:
-        data = read(so)
-        if b"Py_Initialize" in data and not _flag(cs, "needsExecutionTool"):
+        # The binary may be the project's loader with pythonfmu's next to it (docs/fmus.md).
+        binaries = [n for n in names if n.startswith("binaries/linux64/") and n.endswith(".so")]
+        if any(b"Py_Initialize" in read(n) for n in binaries) and not _flag(cs, "needsExecutionTool"):
             problems.append("capabilities: the binary calls the Python C API (it needs a Python "
                             "interpreter in the process) but needsExecutionTool is false")
     notes.append(f"binaries for: {', '.join(platforms)}")
@@ -1016,12 +1017,10 @@ def _refusal_problems(instance, state, steps, ahead, messages, notes) -> list[st
 def _child_main() -> None:
     """Entry point of the child process: run the runtime checks, print one result line.
 
-    The pythonfmu exit fix is installed: without it pythonfmu 0.7.0 may abort the child at
-    exit, after the result line, which would read as a crash of the FMU.
+    No exit work-around is needed: the project's FMUs carry the loader that fixes
+    pythonfmu 0.7.0's abort at exit (build_fmu.install_loader). An FMU without it may
+    still abort the child after the result line, which reads as a crash of the FMU.
     """
-    from harness import pythonfmu_exit
-
-    pythonfmu_exit.install()
     result = runtime_checks(sys.argv[1])
     sys.stdout.flush()
     sys.stdout.write(_RESULT + json.dumps(result) + "\n")
@@ -1094,26 +1093,26 @@ def check_structure(path) -> list[str]:
     it is valid: an SSP archive's SSD against the SSP 1.0 schemas and what
     `harness.structure.read` checks (parameter values the scenario mapping reproduces),
     then against the components' FMUs: each FMU present, each connection from a Real
-    output to a Real input, each value set on a parameter or an input."""
+    output to a Real input, each value set on a parameter or an input. An archive is
+    extracted within the reader's limits (`harness.structure.fmu_directory`)."""
     from fmpy import read_model_description
 
     from .config import ConfigError
     from .structure import fmu_directory, read
     from .system import split
 
+    problems, variables = [], {}
     try:
         st = read(path)
+        with fmu_directory(st) as directory:
+            for c in st.system.components:
+                fmu = Path(directory) / c.fmu
+                if not fmu.is_file():
+                    problems.append(f"structure: {path}: component {c.name}: no FMU {c.fmu}")
+                    continue
+                variables[c.name] = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
     except (ConfigError, FileNotFoundError, KeyError, ValueError) as error:
         return [f"structure: {error}"]
-    problems = []
-    with fmu_directory(st) as directory:
-        variables = {}
-        for c in st.system.components:
-            fmu = Path(directory) / c.fmu
-            if not fmu.is_file():
-                problems.append(f"structure: {path}: component {c.name}: no FMU {c.fmu}")
-                continue
-            variables[c.name] = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
 
     def check(qualified, causalities, real):
         component, name = split(qualified)
@@ -1132,10 +1131,6 @@ def check_structure(path) -> list[str]:
         for name in values:
             check(f"{component}.{name}", ("parameter", "input"), False)
     return problems
-
-
-def _is_structure(path: Path) -> bool:
-    return path.suffix.lower() in (".ssp", ".xml")
 
 
 def _fmu_paths(args) -> list[Path]:
@@ -1168,6 +1163,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """Check the FMUs named by `args` (from `add_arguments`); 0 if all are compliant, else 1."""
+    from .structure import is_structure_file
+
     paths = _fmu_paths(args)
     if not paths:
         print(f"no FMU found in {', '.join(map(str, args.paths or [args.fmus]))}", file=sys.stderr)
@@ -1178,7 +1175,7 @@ def run(args) -> int:
             print(f"{path}: no such file", file=sys.stderr)
             failed += 1
             continue
-        if _is_structure(path):
+        if is_structure_file(path):
             problems = check_structure(path)
             print(f"{path}: {'valid' if not problems else f'{len(problems)} problem(s)'}")
             for problem in problems:

@@ -26,8 +26,6 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy import calloc, free
 
-from . import pythonfmu_exit
-
 log = logging.getLogger(__name__)
 #: A C function returning an int, with no declared arguments (`Slave.bound_call`).
 _UNTYPED = ctypes.CFUNCTYPE(ctypes.c_int)
@@ -83,7 +81,6 @@ class Slave:
     def __init__(self, path, name: str, unzip_dir=None):
         self.path, self.name = Path(path), name
         self.md = read_model_description(str(path))
-        pythonfmu_exit.install()             # docs/interoperability.md
         self._own_dir = not unzip_dir         # an extraction of our own is removed by close()
         self.unzip_dir = str(unzip_dir) if unzip_dir else extract(str(path))
         self.variables = {v.name: v for v in self.md.modelVariables}

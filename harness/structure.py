@@ -9,11 +9,17 @@ mapping again), so ``python -m harness run --system FILE`` runs the same co-simu
 
 Files (docs/cosimulation.md, docs/interoperability.md):
 
-- ``SemiActiveSuspension.ssp``: a zip with ``SystemStructure.ssd`` (SSP 1.0; valid against
-  the SSP 1.0 schema fmpy ships) and the FMUs in ``resources/``. Components in coupling
-  order, a connector per output and per connected input of each FMU (a connector of an
-  unconnected input breaks fmpy's simulate_ssp, docs/interoperability.md), the
-  connections, per component one inline ``ssv:ParameterSet`` (named after the scenario),
+- ``SemiActiveSuspension.ssp`` (the main scenario) and ``SemiActiveSuspension_<scenario>.ssp``
+  (every other paper scenario, `ssp_file`): one archive per scenario, because SSP 1.0
+  applies all parameter bindings of a component in order, libcosim only the first and
+  Ecos only the one named on its command line -- with two scenarios in one archive the
+  tools would run three different things. Each is a zip with ``SystemStructure.ssd``
+  (SSP 1.0; valid against the SSP 1.0 schema fmpy ships) and the FMUs in ``resources/``.
+  Components in coupling order, a connector per output and per connected input of each
+  FMU (a connector of an unconnected input breaks fmpy's simulate_ssp,
+  docs/interoperability.md), the connections, per component one inline
+  ``ssv:ParameterSet`` named after the scenario (the name, and how to give it to a tool
+  that needs it, in the ``description`` of the SSD and of its system: `parameter_set_note`),
   the ``ssd:DefaultExperiment`` (start, stop) with libcosim's step annotation
   (``osp:FixedStepAlgorithm baseStepSize``) and the harness's coupling scheme as an
   annotation of the system.
@@ -22,24 +28,35 @@ Files (docs/cosimulation.md, docs/interoperability.md):
   ``BaseStepSize``; the FMUs are referred to by file name, next to the file.
 - A container FMU (`write_container_fmu`, fmpy's ``container_fmu``): the whole loop as one
   FMU; not written by the build.
+
+Reading treats a file as untrusted input: component sources must stay inside the archive
+(or the OSP file's directory, `harness.system.fmu_path_problem`), archives and XML are
+bounded (`MAX_ARCHIVE_MEMBERS`, `MAX_ARCHIVE_BYTES`, `MAX_XML_BYTES`) before and while
+they are read, XML may have no DOCTYPE; every refusal is a `ConfigError` naming the file,
+the element (or archive member) and the reason.
 """
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmpy import read_model_description
 
 from .config import ConfigError
-from .system import COMPONENT_NAME, SCHEMES, Component, Connection, System, load_system, split
+from .system import (COMPONENT_NAME, FMU_PATH_ALLOWED, SCHEMES, Component, Connection, System, fmu_path_problem,
+                     load_system, split)
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The paper's main scenario, written by build_fmu.py.
 MAIN_SCENARIO = ROOT / "scenarios" / "paper_antiphase.toml"
+#: The paper's scenarios; build_fmu.py writes an SSP archive of each (`ssp_file`).
+PAPER_SCENARIOS = (MAIN_SCENARIO, ROOT / "scenarios" / "paper_coordinate.toml")
 SSP_FILE = "SemiActiveSuspension.ssp"
 OSP_FILE = "OspSystemStructure.xml"
 SSD_FILE = "SystemStructure.ssd"
@@ -59,10 +76,43 @@ HARNESS_ANNOTATION = "org.semiactive-suspension.harness"
 _TYPES = ("Real", "Integer", "Boolean", "String")
 _FMU_MIME = "application/x-fmu-sharedlibrary"
 
+#: Limits on a system structure file read (untrusted input), far above the project's own
+#: (an archive of 2.6 MB with 4 members, a 15 kB SSD, a 4 kB OSP file) and real FMUs (a
+#: few MB to tens of MB), far below what fills a disk or the memory: members of an
+#: archive; bytes of the archive file and, uncompressed, of all its members together
+#: (checked from the zip's headers before extracting, and counted while extracting:
+#: headers can lie); bytes of an XML document (the SSD, an OspSystemStructure.xml).
+MAX_ARCHIVE_MEMBERS = 1000
+MAX_ARCHIVE_BYTES = 512 * 2**20
+MAX_XML_BYTES = 16 * 2**20
+_CHUNK = 2**20
+
 
 def is_structure_file(path) -> bool:
     """Whether ``path`` names an SSP archive (``.ssp``) or an OSP system structure (``.xml``)."""
     return Path(str(path)).suffix.lower() in (".ssp", ".xml")
+
+
+def ssp_file(scenario_name: str) -> str:
+    """The file name of the SSP archive of a scenario (its file's stem): `SSP_FILE` for
+    the main scenario, ``SemiActiveSuspension_<name>.ssp`` for the others."""
+    return SSP_FILE if scenario_name == MAIN_SCENARIO.stem else f"{MODEL_NAME}_{scenario_name}.ssp"
+
+
+def parameter_set_note(name: str, step: float, stop: float) -> str:
+    """The sentences of an SSD's descriptions that name its parameter set for the tools
+    that apply a set only when it is named (docs/interoperability.md, "Parameter sets")."""
+    return (f"Parameter set: {name}. Tools that apply parameter bindings only when the set is named "
+            f"need it, or they run the FMUs' defaults (coordinate road, passive controller): "
+            f"Ecos: ecos simulate --path FILE.ssp --stepSize {step:g} --stopTime {stop:g} --parameterSet {name}; "
+            f"ecospy: EcosSimulation.init(parameter_set=\"{name}\"). libcosim applies it unnamed.")
+
+
+def _sentences(*texts: str) -> str:
+    """The non-empty ``texts`` as one text of sentences."""
+    texts = [t.strip() for t in texts if t and t.strip()]
+    last = len(texts) - 1
+    return " ".join(t if i == last or t.endswith(".") else t + "." for i, t in enumerate(texts))
 
 
 # Values ----------------------------------------------------------------------------
@@ -166,7 +216,9 @@ def ssd_text(system: System, parameters: dict, fmu_dir, *, start: float, stop: f
     component), the FMUs referenced as ``resources/<fmu>``.
 
     The namespace prefixes are the standard ones (``ssd``, ``ssc``, ``ssv``, ``osp``):
-    libcosim reads the SSD without namespaces and matches them literally.
+    libcosim reads the SSD without namespaces and matches them literally. With
+    parameters, both ``description`` attributes (the SSD's after ``description``, and
+    the system's) end with `parameter_set_note`.
     """
     from lxml.etree import Element, SubElement
 
@@ -174,9 +226,12 @@ def ssd_text(system: System, parameters: dict, fmu_dir, *, start: float, stop: f
     units = {}
     root = Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version="1.0", name=MODEL_NAME,
                    generationTool="semiactive-suspension harness")
-    if description:
-        root.set("description", description)
-    system_el = SubElement(root, _q("ssd", "System"), name=system.name, description=system.description)
+    # Where a user of a tool looks for the name the tool needs: both descriptions.
+    note = parameter_set_note(parameter_set, system.step, stop) if any(parameters.values()) else ""
+    if description or note:
+        root.set("description", _sentences(description, note))
+    system_el = SubElement(root, _q("ssd", "System"), name=system.name,
+                           description=_sentences(system.description, note))
     elements = SubElement(system_el, _q("ssd", "Elements"))
     for c in system.components:
         iface = interfaces[c.name]
@@ -285,26 +340,32 @@ def write_osp(path, system: System, parameters: dict, fmu_dir, *, start: float =
     return path
 
 
-def write_structures(out_dir, scenario=None, system=None) -> list[Path]:
-    """Write ``SemiActiveSuspension.ssp`` and ``OspSystemStructure.xml`` into ``out_dir``
-    (which holds the FMUs) for ``scenario`` (default: the paper's main scenario,
-    `MAIN_SCENARIO`) on its system (default: the scenario's).
+def write_structures(out_dir, scenarios=None, system=None) -> list[Path]:
+    """Write the system structure files into ``out_dir`` (which holds the FMUs): for each
+    of ``scenarios`` (default: `PAPER_SCENARIOS`; paths or `Scenario` objects) an SSP
+    archive, `ssp_file` of the scenario's stem, whose parameter set is named after it;
+    for the first one also ``OspSystemStructure.xml``. On ``system`` (default: each
+    scenario's own).
 
-    The parameter values are `Scenario.parameters`, the step is the scenario's, the stop
-    time its duration.
+    One archive per scenario, not several parameter sets in one: the tools disagree on
+    which of a component's bindings they apply (module docstring). The parameter values
+    are `Scenario.parameters`, the step is the scenario's, the stop time its duration.
     """
     from .scenario import Scenario
 
     out_dir = Path(out_dir)
-    scenario = scenario or Scenario.load(MAIN_SCENARIO)
-    if system is None:
-        system = load_system(scenario.system)
-    system = _with_step(system, scenario.step)
-    parameters = scenario.parameters(system)
-    name = Path(scenario.source).stem
-    return [write_ssp(out_dir / SSP_FILE, system, parameters, out_dir, stop=scenario.duration,
-                      parameter_set=name, description=scenario.description),
-            write_osp(out_dir / OSP_FILE, system, parameters, out_dir, stop=scenario.duration)]
+    written = []
+    for i, scenario in enumerate(PAPER_SCENARIOS if scenarios is None else scenarios):
+        if not isinstance(scenario, Scenario):
+            scenario = Scenario.load(scenario)
+        on = _with_step(system if system is not None else load_system(scenario.system), scenario.step)
+        parameters = scenario.parameters(on)
+        name = Path(scenario.source).stem
+        written.append(write_ssp(out_dir / ssp_file(name), on, parameters, out_dir, stop=scenario.duration,
+                                 parameter_set=name, description=scenario.description))
+        if i == 0:
+            written.append(write_osp(out_dir / OSP_FILE, on, parameters, out_dir, stop=scenario.duration))
+    return written
 
 
 def _with_step(system: System, step: float) -> System:
@@ -432,16 +493,31 @@ def _schema(name: str):
     return etree.XMLSchema(file=str(Path(fmpy.__file__).parent / "ssp" / "schema" / name))
 
 
+def _xml_root(data: bytes):
+    """(root, None) of an XML document, or (None, problem): not well-formed, or with a
+    DOCTYPE, which no system structure file needs and which could define entities (the
+    parser neither loads DTDs nor resolves entities nor uses the network anyway)."""
+    from lxml import etree
+
+    parser = etree.XMLParser(resolve_entities=False, load_dtd=False, no_network=True, huge_tree=False)
+    try:
+        root = etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as e:
+        return None, f"not well-formed XML ({e})"
+    if root.getroottree().docinfo.doctype:
+        return None, "a DOCTYPE is not allowed"
+    return root, None
+
+
 def validate_ssd(data: bytes) -> list[str]:
     """Problems of an SSD against the SSP 1.0 schemas fmpy ships
     (``fmpy/ssp/schema/SystemStructureDescription.xsd``; every inline ``ssv:ParameterSet``
     against ``SystemStructureParameterValues.xsd``): empty if valid."""
     from lxml import etree
 
-    try:
-        root = etree.fromstring(data)
-    except etree.XMLSyntaxError as e:
-        return [f"{SSD_FILE}: not well-formed XML: {e}"]
+    root, problem = _xml_root(data)
+    if problem:
+        return [f"{SSD_FILE}: {problem}"]
     problems = []
     schema = _schema("SystemStructureDescription.xsd")
     if not schema.validate(root):
@@ -474,6 +550,9 @@ class Structure:
         s, from the file (None where it has none).
     step : float or None
         s, the base step of the file.
+    parameter_set : str or None
+        The name of an SSP's parameter set (one per archive); None for an OSP file and
+        an SSP without parameters.
     """
 
     path: Path
@@ -482,6 +561,7 @@ class Structure:
     start: float | None = None
     stop: float | None = None
     step: float | None = None
+    parameter_set: str | None = None
 
     def scenario_data(self) -> dict:
         """Scenario data (the keys of ``scenarios/*.toml``) that give exactly these
@@ -591,28 +671,81 @@ def _error(path, element, problem, allowed):
     return ConfigError(str(path), element, problem, allowed)
 
 
+def _open_archive(path: Path) -> zipfile.ZipFile:
+    """The SSP archive, open, once its size and its headers (member count, uncompressed
+    sizes) are within the limits: nothing has been extracted yet."""
+    size = path.stat().st_size
+    if size > MAX_ARCHIVE_BYTES:
+        raise _error(path, "(file)", f"{size} bytes is too large", f"an archive of at most {MAX_ARCHIVE_BYTES} bytes")
+    try:
+        z = zipfile.ZipFile(path)
+    except zipfile.BadZipFile:
+        raise _error(path, "(file)", "not a zip archive", "an SSP archive (zip)") from None
+    infos = z.infolist()
+    total = 0
+    try:
+        if len(infos) > MAX_ARCHIVE_MEMBERS:
+            raise _error(path, "(file)", f"the archive has {len(infos)} members",
+                         f"at most {MAX_ARCHIVE_MEMBERS} members")
+        for info in infos:
+            total += info.file_size
+            if total > MAX_ARCHIVE_BYTES:
+                raise _error(path, info.filename, f"its {info.file_size} bytes uncompressed bring the "
+                             f"archive to {total} bytes uncompressed",
+                             f"at most {MAX_ARCHIVE_BYTES} bytes uncompressed in all members")
+    except ConfigError:
+        z.close()
+        raise
+    return z
+
+
+def _copy_member(path: Path, z: zipfile.ZipFile, name: str, out, budget: int, allowed: str) -> int:
+    """Copy member ``name`` to the binary file ``out`` in chunks; refuse it as soon as it
+    gives more than its header declares or than ``budget`` bytes, or does not inflate
+    to what its header says (``allowed`` says what the member must be). The bytes copied."""
+    info = z.getinfo(name)
+    if info.file_size > budget:
+        raise _error(path, name, f"{info.file_size} bytes uncompressed is too large", allowed)
+    copied = 0
+    try:
+        with z.open(info) as member:
+            while chunk := member.read(_CHUNK):
+                copied += len(chunk)
+                if copied > info.file_size:
+                    raise _error(path, name, f"it inflates to more than the {info.file_size} bytes its header "
+                                 "declares", "an archive whose headers are true")
+                if copied > budget:
+                    raise _error(path, name, f"it inflates to more than {budget} bytes", allowed)
+                out.write(chunk)
+    except (zipfile.BadZipFile, zlib.error, EOFError, NotImplementedError, RuntimeError) as e:
+        # Bad CRC (e.g. a header that understates the size: zipfile stops at it), an
+        # unknown compression method, encryption, a truncated member.
+        raise _error(path, name, f"cannot be read ({e})",
+                     "an unencrypted, stored or deflated member whose data match its header") from None
+    return copied
+
+
 def _read_ssp(path: Path) -> Structure:
     from lxml import etree
 
-    try:
-        with zipfile.ZipFile(path) as z:
-            names = set(z.namelist())
-            if SSD_FILE not in names:
-                raise _error(path, SSD_FILE, "missing from the archive", f"an SSP with {SSD_FILE} at its root")
-            data = z.read(SSD_FILE)
-    except zipfile.BadZipFile:
-        raise _error(path, "(file)", "not a zip archive", "an SSP archive (zip)") from None
+    with _open_archive(path) as z:
+        names = set(z.namelist())
+        if SSD_FILE not in names:
+            raise _error(path, SSD_FILE, "missing from the archive", f"an SSP with {SSD_FILE} at its root")
+        buffer = io.BytesIO()
+        _copy_member(path, z, SSD_FILE, buffer, MAX_XML_BYTES, f"an SSD of at most {MAX_XML_BYTES} bytes")
+        data = buffer.getvalue()
     problems = validate_ssd(data)
     if problems:
         raise _error(path, SSD_FILE, "not valid SSP 1.0: " + "; ".join(problems[:5]),
                      "a SystemStructureDescription valid against the SSP 1.0 schema")
-    root = etree.fromstring(data)
+    root, _ = _xml_root(data)
     system_el = root.find("ssd:System", NS)
     where = f"{SSD_FILE}: ssd:System"
     if any(system_el.find(x, NS) is not None for x in ("ssd:Connectors", "ssd:Elements/ssd:System")):
         raise _error(path, where, "system connectors or nested systems are not supported",
                      "one flat system of FMU components")
-    components, parameters, connectors = [], {}, {}
+    components, parameters, connectors, sets = [], {}, {}, {}
     for el in system_el.iterfind("ssd:Elements/*", NS):
         tag, name = etree.QName(el).localname, el.get("name")
         at = f"{where}/ssd:Elements/ssd:{tag}[@name='{name}']"
@@ -620,18 +753,22 @@ def _read_ssp(path: Path) -> Structure:
             raise _error(path, at, f"a {tag} is not supported", "ssd:Component elements (FMUs)")
         if el.get("type", _FMU_MIME) != _FMU_MIME:
             raise _error(path, at + "/@type", f"{el.get('type')!r} is not supported", _FMU_MIME)
-        source = el.get("source", "")
-        if not (source.startswith("resources/") and source.endswith(".fmu") and source in names):
-            raise _error(path, at + "/@source", f"{source!r} is not allowed",
-                         "resources/<name>.fmu, an FMU inside the archive")
+        _check_source(path, at + "/@source", el.get("source", ""), names)
         _check_name(path, at + "/@name", name, [c.name for c in components])
-        components.append(Component(name, source))
+        components.append(Component(name, el.get("source")))
         connectors[name] = [c.get("name") for c in el.iterfind("ssd:Connectors/ssd:Connector", NS)]
-        values = _ssp_parameters(path, el, at)
+        values, set_name = _ssp_parameters(path, el, at)
         if values:
             parameters[name] = values
+            sets.setdefault(set_name, name)
     if not components:
         raise _error(path, f"{where}/ssd:Elements", "no components", "at least one ssd:Component")
+    if len(sets) > 1:
+        # Ecos applies only the set named on its command line, libcosim a component's
+        # first one: different names per component would run differently in each tool.
+        raise _error(path, f"{where}/ssd:Elements/.../ssv:ParameterSet/@name",
+                     "parameter sets " + ", ".join(f"{n!r} (component {c})" for n, c in sets.items()),
+                     "one parameter set name for all components (one archive per scenario)")
     connections = _ssp_connections(path, system_el, connectors)
 
     start = stop = step = None
@@ -659,16 +796,38 @@ def _read_ssp(path: Path) -> Structure:
     system = System(name=system_el.get("name") or path.stem, description=system_el.get("description", ""),
                     scheme=scheme, step=step if step is not None else 0.0, components=tuple(components),
                     connections=tuple(connections))
-    return Structure(path, system, parameters, start, stop, step)
+    return Structure(path, system, parameters, start, stop, step, next(iter(sets), None))
 
 
-def _ssp_parameters(path, component, at) -> dict:
-    """The values of a component's first inline parameter set (libcosim applies the first)."""
+def _check_source(path, at, source: str, members) -> None:
+    """A component's source must be an FMU inside the archive: ``resources/...`` by the
+    shared path rule (`fmu_path_problem`: it cannot leave the extraction directory),
+    and a member of the archive."""
+    problem = fmu_path_problem(source)
+    allowed = "resources/<name>.fmu, a member of the archive: " + FMU_PATH_ALLOWED
+    if problem:
+        raise _error(path, at, f"{source!r} {problem}", allowed)
+    if not source.startswith("resources/"):
+        raise _error(path, at, f"{source!r} is not in resources/", allowed)
+    if source not in members:
+        raise _error(path, at, f"{source!r} is not a member of the archive", allowed)
+
+
+def _ssp_parameters(path, component, at) -> tuple[dict, str | None]:
+    """The values and the name of a component's inline parameter set ({}, None: it has none).
+
+    One ``ssd:ParameterBinding`` per component: SSP 1.0 applies all of them in order,
+    libcosim only the first, Ecos the one named, so with more the tools would disagree.
+    """
     from lxml import etree
 
-    values = {}
-    for b, binding in enumerate(component.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS)):
-        bat = f"{at}/ssd:ParameterBindings/ssd:ParameterBinding[{b + 1}]"
+    bindings = component.findall("ssd:ParameterBindings/ssd:ParameterBinding", NS)
+    if len(bindings) > 1:
+        raise _error(path, f"{at}/ssd:ParameterBindings", f"{len(bindings)} parameter bindings",
+                     "one ssd:ParameterBinding per component (one archive per scenario)")
+    values, set_name = {}, None
+    for binding in bindings:
+        bat = f"{at}/ssd:ParameterBindings/ssd:ParameterBinding[1]"
         if binding.get("source"):
             raise _error(path, bat + "/@source", "parameter files are not supported",
                          "inline ssd:ParameterValues with one ssv:ParameterSet")
@@ -676,6 +835,7 @@ def _ssp_parameters(path, component, at) -> dict:
             raise _error(path, bat + "/ssd:ParameterMapping", "parameter mappings are not supported",
                          "parameters named like the FMU's variables")
         for pset in binding.findall("ssd:ParameterValues/ssv:ParameterSet", NS)[:1]:
+            set_name = pset.get("name")
             for parameter in pset.iterfind("ssv:Parameters/ssv:Parameter", NS):
                 name = parameter.get("name")
                 pat = f"{at}/ssd:ParameterBindings/.../ssv:Parameter[@name='{name}']"
@@ -684,7 +844,7 @@ def _ssp_parameters(path, component, at) -> dict:
                     raise _error(path, pat, "no supported value", "one of ssv:" + ", ssv:".join(_TYPES))
                 values[name] = _parse(typed[0].get("value", ""), etree.QName(typed[0]).localname,
                                       lambda problem, allowed, at=pat: _error(path, at, problem, allowed))
-    return values
+    return values, set_name
 
 
 def _ssp_connections(path, system_el, connectors: dict) -> list[Connection]:
@@ -729,10 +889,14 @@ def _float(path, at, text, positive=False) -> float:
 def _read_osp(path: Path) -> Structure:
     from lxml import etree
 
-    try:
-        root = etree.parse(str(path)).getroot()
-    except etree.XMLSyntaxError as e:
-        raise _error(path, "(file)", f"not well-formed XML ({e})", "an OspSystemStructure.xml") from None
+    with open(path, "rb") as f:
+        data = f.read(MAX_XML_BYTES + 1)       # bounded, whatever the file claims to be
+    if len(data) > MAX_XML_BYTES:
+        raise _error(path, "(file)", f"more than {MAX_XML_BYTES} bytes",
+                     f"an OspSystemStructure.xml of at most {MAX_XML_BYTES} bytes")
+    root, problem = _xml_root(data)
+    if problem:
+        raise _error(path, "(file)", problem, "an OspSystemStructure.xml")
     q = lambda tag: f"{{{OSP_NS}}}{tag}"       # noqa: E731
     if root.tag != q("OspSystemStructure"):
         raise _error(path, root.tag, "not an OSP system structure",
@@ -755,9 +919,13 @@ def _read_osp(path: Path) -> Structure:
         name, source = el.get("name"), el.get("source", "")
         at = f"Simulators/Simulator[@name='{name}']"
         _check_name(path, at + "/@name", name, [c.name for c in components])
-        if not source.endswith(".fmu") or "://" in source:
-            raise _error(path, at + "/@source", f"{source!r} is not allowed",
-                         "an FMU file path relative to the file's directory")
+        # Inside the file's directory, where the writer puts the FMUs: the file is
+        # input from anyone and must not pick files elsewhere on the machine (links
+        # in that directory are the user's own and are followed).
+        problem = fmu_path_problem(source)
+        if problem:
+            raise _error(path, at + "/@source", f"{source!r} {problem}",
+                         FMU_PATH_ALLOWED + ", relative to the file's directory")
         if el.get("stepSize") is not None and step is not None and float(el.get("stepSize")) != step:
             raise _error(path, at + "/@stepSize", f"{el.get('stepSize')!r} is not supported",
                          f"the BaseStepSize {step!r} (one step for all)")
@@ -804,13 +972,31 @@ def _read_osp(path: Path) -> Structure:
 @contextlib.contextmanager
 def fmu_directory(structure: Structure):
     """The directory the structure's component FMU paths are relative to, for the
-    duration of the ``with``: for an SSP a temporary extraction of the archive, for an
-    OSP file its directory."""
+    duration of the ``with``: for an SSP a temporary extraction of the component FMUs
+    of the archive, for an OSP file its directory.
+
+    Raises
+    ------
+    ConfigError
+        Naming the archive, the member and the reason, if the archive's headers exceed
+        the limits or a member gives more bytes than its header declares or than
+        `MAX_ARCHIVE_BYTES` in all (the extraction stops there and is removed).
+    """
     if structure.path.suffix.lower() != ".ssp":
         yield structure.path.parent
         return
+    path = structure.path
     with tempfile.TemporaryDirectory(prefix="harness_ssp_") as tmp:
-        with zipfile.ZipFile(structure.path) as z:
-            for c in structure.system.components:
-                z.extract(c.fmu, tmp)
-        yield Path(tmp)
+        base = Path(tmp).resolve()
+        with _open_archive(path) as z:
+            left = MAX_ARCHIVE_BYTES
+            for member in dict.fromkeys(c.fmu for c in structure.system.components):
+                target = (base / member).resolve()
+                if base not in target.parents:      # read() checked it; never write elsewhere
+                    raise _error(path, member, "would be extracted outside the extraction directory",
+                                 FMU_PATH_ALLOWED)
+                target.parent.mkdir(parents=True, exist_ok=True)
+                with open(target, "wb") as out:
+                    left -= _copy_member(path, z, member, out, left,
+                                         f"at most {MAX_ARCHIVE_BYTES} bytes uncompressed in all members")
+        yield base

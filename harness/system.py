@@ -26,6 +26,33 @@ SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
 SCHEMES = ("gauss-seidel", "jacobi")
 #: A component name: an identifier (no dots, which separate "component.variable").
 COMPONENT_NAME = re.compile(r"[A-Za-z_]\w*\Z")
+#: What `fmu_path_problem` accepts, for error messages.
+FMU_PATH_ALLOWED = ("a relative path of /-separated names of letters, digits, _ . + - ending in .fmu "
+                    "(no '..', not absolute, no URI)")
+_FMU_SEGMENT = re.compile(r"[\w.+-]+\Z")
+
+
+def fmu_path_problem(path: str) -> str | None:
+    """Why ``path`` cannot name an FMU inside the directory (or archive) it is relative
+    to, or None if it can.
+
+    The one rule for every system description: the ``fmu`` of a system file, an SSP
+    component's ``source``, an OSP simulator's ``source``. These files are input from
+    anyone, so a path must not leave its base: no absolute path or drive, no URI (other
+    tools resolve ``file:``, ``proxyfmu:`` and percent escapes such as ``%2e%2e``), no
+    backslash, no empty, ``.`` or ``..`` segment.
+    """
+    if not isinstance(path, str) or not path.endswith(".fmu"):
+        return "does not end in .fmu"
+    if path.startswith("/") or re.match(r"[A-Za-z][A-Za-z0-9+.-]*:", path):
+        return "is absolute or a URI"
+    segments = path.split("/")
+    if any(s in (".", "..") for s in segments):
+        return "has a '.' or '..' segment, which can leave its directory"
+    bad = [s for s in segments if not _FMU_SEGMENT.match(s)]
+    if bad:
+        return f"has the segment {bad[0]!r} (empty, or a character such as \\ % ? # : or a space)"
+    return None
 
 
 def split(qualified: str) -> tuple[str, str]:
@@ -111,8 +138,9 @@ def load_system(name_or_path) -> System:
         if not COMPONENT_NAME.match(name) or name in (x.name for x in components):
             raise c.error("name", f"{name!r} is not allowed", "a unique identifier without dots")
         fmu = c.string("fmu")
-        if not fmu.endswith(".fmu"):
-            raise c.error("fmu", f"{fmu!r} is not allowed", "an FMU file name ending in .fmu")
+        problem = fmu_path_problem(fmu)
+        if problem:
+            raise c.error("fmu", f"{fmu!r} {problem}", FMU_PATH_ALLOWED + ", relative to the FMU directory")
         components.append(Component(name, fmu))
     if not components:
         raise ConfigError(str(path), "components", "empty", "at least one [[components]] table")

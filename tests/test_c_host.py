@@ -1,26 +1,38 @@
-"""VehiclePlant.fmu in a non-Python FMI host: tests/c_host/host.c, compiled here with gcc.
+"""The FMUs in any FMI host, with no help from its environment (docs/interoperability.md).
 
-The FMU's binary calls the Python C API but does not link libpython, and pythonfmu 0.7.0
-lets the interpreter find its installation from the first ``python3`` on PATH. So a C
-host needs (docs/interoperability.md):
+pythonfmu 0.7.0's binary calls the Python C API without linking libpython, lets the
+interpreter guess its installation from the first ``python3`` on PATH, and corrupts the
+heap at exit (a use-after-free of its static ``shared_ptr<PyState>``). The project's FMUs
+therefore ship a loader as ``binaries/linux64/<MODEL>.so`` (fmu_src/native/pythonfmu_loader.c,
+installed by build_fmu.install_loader) with pythonfmu's binary next to it. Checked here,
+each in a child process, with nothing set in the child's environment (no LD_PRELOAD, no
+PYTHONHOME/PYTHONPATH, PATH=/usr/bin:/bin):
 
-- ``LD_PRELOAD`` = this interpreter's libpython (sysconfig LIBDIR / INSTSONAME), plus the
-  exit fix tests/c_host/pythonfmu_exit_fix.c (a use-after-free in pythonfmu at exit);
-- and either the environment's ``bin`` first on ``PATH`` ("activated venv"), or
-  ``PYTHONHOME`` = sys.base_prefix and ``PYTHONPATH`` = the environment's site-packages.
+- tests/c_host/host.c, a minimal FMI 2.0 host compiled here with gcc, dlopen()s
+  VehiclePlant's binary with RTLD_LOCAL, steps it, exits 0, and its outputs equal fmpy's
+  **bit for bit**: both processes run the FMU's own copy of `semiactive` on the same numpy
+  and scipy files (checked: the embedded interpreter reports its numpy, which must be this
+  environment's), with the same input doubles (the triangle wave uses only IEEE-exact
+  + - * /, and host.c is compiled with -ffp-contract=off), on the same CPU. A difference
+  would be a real one (another numpy, a lost digit: 17 significant digits round-trip
+  every double);
+- a failed load is reported through the host's logger, naming what is missing;
+- the fmpy command line simulates each FMU, repeatedly, and exits 0;
+- a plain Python process (fmpy only, no harness code) loads and frees all three FMUs
+  several times and exits 0;
+- under valgrind (if installed), no invalid memory access in an FMU binary at exit.
 
-The host's outputs are compared with the same inputs through fmpy (harness.fmu.Slave),
-**bit for bit**: both processes run the same Python source (the C host the FMU's copy
-of `semiactive`, this process the one it imported -- the FMU is built from it in this
-session) on the same numpy and scipy files (checked: the embedded interpreter reports its
-numpy), with the same input doubles (the triangle wave uses only IEEE-exact + - * /, and
-host.c is compiled with -ffp-contract=off), on the same CPU. A difference would be a real
-one (another numpy, a lost digit in the CSV: 17 significant digits round-trip every
-double).
+On pythonfmu's own binaries these fail: the C host cannot load the FMU (``undefined
+symbol: _Py_NoneStruct``), with libpython preloaded it finds the wrong standard library
+(``No module named 'math'``), with the environment's bin on PATH too it aborts at exit
+(every run, status 134); valgrind reports the invalid read in finalizePythonInterpreter in
+every fmpy run tried, a heap corruption that aborts some runs (depending on the heap: none
+of more than 60 plain runs on the machine these tests were written on).
 """
+import json
 import os
+import re
 import shutil
-import signal
 import subprocess
 import sys
 import sysconfig
@@ -32,16 +44,9 @@ import numpy
 import pytest
 from fmpy import read_model_description
 
-from harness import pythonfmu_exit
-from harness.fmu import Slave
-
-pythonfmu_exit.install()        # this process loads FMUs: pythonfmu 0.7.0's exit use-after-free
-
 HERE = Path(__file__).resolve().parent / "c_host"
 GCC = shutil.which("gcc")
-pytestmark = pytest.mark.skipif(GCC is None, reason="gcc is needed to build the C host")
-
-LIBPYTHON = Path(sysconfig.get_config_var("LIBDIR") or "", sysconfig.get_config_var("INSTSONAME") or "")
+FMUS = ("VehiclePlant", "Road", "HinfController")
 STEP, N_STEPS = 1e-3, 300
 PARAMETERS = {"V": 20.0, "C_f": 2500.0}
 #: Real input -> (offset, amplitude) of host.c's triangle wave: road heights of +-1 cm,
@@ -49,27 +54,31 @@ PARAMETERS = {"V": 20.0, "C_f": 2500.0}
 INPUTS = {**{f"z_r{i}": (0.0, 0.01) for i in range(1, 5)},
           **{f"c_cmd{i}": (5000.0, 6000.0) for i in range(1, 5)},
           "delta_f": (0.0, 0.02)}
+#: The environment a host gets: the system's directories, nothing of Python.
+BARE = {"PATH": "/usr/bin:/bin"}
+
+needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc is needed to build the C host")
 
 
-def triangle(k: int, j: int) -> float:
-    """host.c's triangle(k, j), operation for operation."""
-    phase = ((k + 37 * j) % 200) / 200.0
-    return 4.0 * phase - 1.0 if phase < 0.5 else 3.0 - 4.0 * phase
+def bare_environment(**extra) -> dict:
+    """Only PATH=/usr/bin:/bin (and a temporary directory), plus ``extra``."""
+    env = dict(BARE, **({"TMPDIR": os.environ["TMPDIR"]} if "TMPDIR" in os.environ else {}))
+    env.update(extra)
+    return env
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory):
-    """The host and the exit fix, compiled with the FMI 2.0 headers fmpy ships."""
-    out = tmp_path_factory.mktemp("c_host")
+def host(tmp_path_factory):
+    """The C host, compiled with the FMI 2.0 headers fmpy ships."""
+    if GCC is None:
+        pytest.skip("gcc is needed to build the C host")
     headers = Path(fmpy.__file__).parent / "c-code"
     assert (headers / "fmi2FunctionTypes.h").is_file(), headers
-    host, fix = out / "host", out / "libpythonfmu_exit_fix.so"
-    for command in ([GCC, "-std=c99", "-O2", "-Wall", "-Wextra", "-ffp-contract=off", f"-I{headers}",
-                     "-o", str(host), str(HERE / "host.c"), "-ldl"],
-                    [GCC, "-shared", "-fPIC", "-o", str(fix), str(HERE / "pythonfmu_exit_fix.c")]):
-        done = subprocess.run(command, capture_output=True, text=True)
-        assert done.returncode == 0, done.stderr
-    return host, fix
+    path = tmp_path_factory.mktemp("c_host") / "host"
+    done = subprocess.run([GCC, "-std=c99", "-O2", "-Wall", "-Wextra", "-ffp-contract=off", f"-I{headers}",
+                           "-o", str(path), str(HERE / "host.c"), "-ldl"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -89,48 +98,58 @@ def plant(fmu_dir, tmp_path_factory):
     return path, md, outputs, arguments
 
 
+#: fmpy's run of host.c's experiment, in a child: one JSON row of the Real outputs per step.
+REFERENCE = r"""
+import json, sys
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+path, unzip, spec = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
+md = read_model_description(path)
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                instanceName="reference")
+fmu.instantiate()
+h, n = spec["step"], spec["steps"]
+fmu.setupExperiment(startTime=0.0, stopTime=n * h)
+fmu.setReal(spec["parameters"], spec["values"])
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+
+
+def triangle(k, j):          # host.c's triangle(k, j), operation for operation
+    phase = ((k + 37 * j) % 200) / 200.0
+    return 4.0 * phase - 1.0 if phase < 0.5 else 3.0 - 4.0 * phase
+
+
+for k in range(n):
+    fmu.setReal(spec["inputs"], [o + a * triangle(k, j) for j, (o, a) in enumerate(spec["waves"])])
+    fmu.doStep(k * h, h)
+    print(json.dumps(fmu.getReal(spec["outputs"])))
+fmu.terminate()
+fmu.freeInstance()
+"""
+
+
 @pytest.fixture(scope="module")
 def reference(plant):
-    """The same run through fmpy in this process: one row of the Real outputs per step."""
+    """The same run through fmpy, in a plain Python child process."""
     path, md, outputs, arguments = plant
-    with Slave(path, "reference", unzip_dir=arguments[0]) as slave:
-        slave.instantiate(0.0, N_STEPS * STEP)
-        slave.set_start_values(PARAMETERS)
-        slave.enter_initialization()
-        slave.exit_initialization()
-        inputs = slave.vr(*INPUTS)
-        offsets = [o for o, _ in INPUTS.values()]
-        amplitudes = [a for _, a in INPUTS.values()]
-        vrs = [v.valueReference for v in outputs]
-        rows = []
-        for k in range(N_STEPS):
-            slave.fmu.setReal(inputs, [o + a * triangle(k, j)
-                                       for j, (o, a) in enumerate(zip(offsets, amplitudes))])
-            slave.do_step(k * STEP, STEP)
-            rows.append(slave.fmu.getReal(vrs))
+    variables = {v.name: v for v in md.modelVariables}
+    spec = {"step": STEP, "steps": N_STEPS,
+            "parameters": [variables[n].valueReference for n in PARAMETERS], "values": list(PARAMETERS.values()),
+            "inputs": [variables[n].valueReference for n in INPUTS], "waves": list(INPUTS.values()),
+            "outputs": [v.valueReference for v in outputs]}
+    done = subprocess.run([sys.executable, "-c", REFERENCE, str(path), arguments[0], json.dumps(spec)],
+                          env=bare_environment(), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    rows = [json.loads(line) for line in done.stdout.splitlines()]
+    assert len(rows) == N_STEPS
     return rows
 
 
-def host_environment(*, preload=(), path_first=None, home=None, pythonpath=None) -> dict:
-    """This process's environment without any Python or preload setting, plus the given ones."""
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH", "PYTHONSTARTUP", "VIRTUAL_ENV")}
-    own_bin = str(Path(sys.executable).parent)
-    entries = [p for p in env.get("PATH", "/usr/bin:/bin").split(os.pathsep) if p and p != own_bin]
-    env["PATH"] = os.pathsep.join(([path_first] if path_first else []) + entries)
-    if preload:
-        env["LD_PRELOAD"] = " ".join(str(p) for p in preload)
-    if home:
-        env["PYTHONHOME"] = home
-    if pythonpath:
-        env["PYTHONPATH"] = pythonpath
-    return env
-
-
-def run_host(build, plant, env):
-    host, _ = build
-    return subprocess.run([str(host), "--python-info", *plant[3]], env=env, capture_output=True,
-                          text=True, timeout=120)
+def run_host(host, arguments, env, python_info=True):
+    return subprocess.run([str(host), *(["--python-info"] if python_info else []), *arguments], env=env,
+                          capture_output=True, text=True, timeout=300)
 
 
 def rows_of(stdout: str):
@@ -143,47 +162,145 @@ def python_info(stderr: str) -> dict:
                 if line.startswith("# python: "))
 
 
-def test_without_libpython_the_fmu_cannot_be_loaded(build, plant):
-    done = run_host(build, plant, host_environment())
-    assert done.returncode == 3, done.stderr
-    assert "undefined symbol: _Py" in done.stderr or "undefined symbol: Py" in done.stderr, done.stderr
+def test_every_fmu_ships_the_loader(fmu_dir):
+    """binaries/linux64/<MODEL>.so is the loader, pythonfmu's binary is next to it."""
+    for name in FMUS:
+        with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
+            names = set(z.namelist())
+            loader = z.read(f"binaries/linux64/{name}.so")
+        assert f"binaries/linux64/{name}.pythonfmu.so" in names, sorted(n for n in names if "binaries" in n)
+        # The loader needs no libpython, and pythonfmu's symbols are not in it.
+        assert b"finalizePythonInterpreter" in loader and b"libpython" in loader
+        assert b"_Py_NoneStruct" not in loader and b"PyGILState_Ensure" not in loader
 
 
 ENVIRONMENTS = {
-    # The environment's bin first on PATH: the embedded interpreter finds python3 there and
-    # reads its pyvenv.cfg, exactly as the activated virtual environment would.
-    "activated-environment": lambda: dict(path_first=str(Path(sys.executable).parent)),
-    # Independent of PATH: the base installation, plus the environment's site-packages.
-    "pythonhome-pythonpath": lambda: dict(home=sys.base_prefix, pythonpath=os.pathsep.join(
-        dict.fromkeys((sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"])))),
+    # Nothing: the loader loads the build environment's libpython and points the
+    # interpreter at the environment's python (its pyvenv.cfg, its site-packages).
+    "bare": lambda: bare_environment(),
+    # The host's own choice is respected: PYTHONHOME (the base installation) and the
+    # environment's site-packages on PYTHONPATH.
+    "pythonhome-pythonpath": lambda: bare_environment(
+        PYTHONHOME=sys.base_prefix,
+        PYTHONPATH=os.pathsep.join(dict.fromkeys((sysconfig.get_paths()["purelib"],
+                                                  sysconfig.get_paths()["platlib"])))),
 }
 
 
+@needs_gcc
 @pytest.mark.parametrize("setting", ENVIRONMENTS)
-def test_c_host_steps_the_plant_like_fmpy(build, plant, reference, setting):
-    assert LIBPYTHON.is_file(), f"{LIBPYTHON}: this Python has no shared libpython for a C host"
-    assert (Path(sys.executable).parent / "python3").exists() or setting != "activated-environment"
-    env = host_environment(preload=(LIBPYTHON, build[1]), **ENVIRONMENTS[setting]())
-    done = run_host(build, plant, env)
+def test_c_host_steps_the_plant_like_fmpy_and_exits_cleanly(host, plant, reference, setting):
+    env = ENVIRONMENTS[setting]()
+    for run in range(3 if setting == "bare" else 1):      # the old exit crash was every run
+        done = run_host(host, plant[3], env)
+        assert done.returncode == 0, (run, done.returncode, done.stderr[-3000:])
+        info = python_info(done.stderr)
+        # The embedded interpreter runs this environment's numpy (the reference's binary):
+        assert info["numpy"] == numpy.__file__, info
+        assert info["prefix"] == (sys.prefix if setting == "bare" else sys.base_prefix), info
+        rows = rows_of(done.stdout)
+        assert len(rows) == N_STEPS
+        assert [row[0] for row in rows] == [(k + 1) * STEP for k in range(N_STEPS)]
+        assert [row[1:] for row in rows] == reference          # bit for bit (module docstring)
+
+
+@needs_gcc
+def test_a_failed_load_is_logged_with_what_is_missing(host, plant, tmp_path):
+    """Without pythonfmu's binary next to the loader, fmi2Instantiate logs why and returns NULL."""
+    unzip = tmp_path / "plant"
+    shutil.copytree(plant[3][0], unzip)
+    missing = unzip / "binaries" / "linux64" / "VehiclePlant.pythonfmu.so"
+    missing.unlink()
+    done = run_host(host, [str(unzip), *plant[3][1:]], bare_environment(), python_info=False)
+    assert done.returncode == 4, (done.returncode, done.stderr[-3000:])
+    assert "[fatal]" in done.stderr and str(missing) in done.stderr, done.stderr
+    assert "fmi2Instantiate failed" in done.stderr, done.stderr
+
+
+def fmpy_cli() -> list[str]:
+    """fmpy's command line of this environment."""
+    script = Path(sys.executable).parent / "fmpy"
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "fmpy"]
+
+
+#: Start values of each FMU's command-line run.
+CLI_START = {"HinfController": ["--start-values", "design", "hinf_susp"]}
+
+
+@pytest.mark.parametrize("name", FMUS)
+def test_fmpy_command_line_runs_exit_cleanly(fmu_dir, name, tmp_path):
+    """``fmpy simulate`` 5 times, with fmpy's own step choice (the DefaultExperiment's 1 ms
+    doubled until the run takes at most 1000 steps: 2 ms): a complete 2 s run and exit
+    status 0 every time (pythonfmu's binary aborted some of them after the run, and
+    HinfController refused the 2 ms step, so fmpy stopped after t = 0 without a word)."""
+    for run in range(5):
+        out = tmp_path / f"run{run}.csv"
+        done = subprocess.run([*fmpy_cli(), "simulate", str(fmu_dir / f"{name}.fmu"), *CLI_START.get(name, []),
+                               "--stop-time", "2", "--output-file", str(out)],
+                              env=bare_environment(), capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, (run, done.returncode, done.stderr[-3000:])
+        lines = out.read_text().splitlines()
+        assert len(lines) == 1 + 1001 and float(lines[-1].split(",")[0]) == pytest.approx(2.0), lines[-1]
+
+
+#: A plain Python host: fmpy only, FMUs loaded, stepped and freed several times, from one
+#: extraction each and from fresh ones; exits by falling off the end.
+CYCLES = r"""
+import shutil, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+fmu_dir, rounds = sys.argv[1], int(sys.argv[2])
+names = ("VehiclePlant", "Road", "HinfController")
+kept = {name: extract(f"{fmu_dir}/{name}.fmu") for name in names}
+for r in range(rounds):
+    for name in names:
+        path = f"{fmu_dir}/{name}.fmu"
+        md = read_model_description(path)
+        fresh = r % 2 == 1
+        unzip = extract(path) if fresh else kept[name]
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                        instanceName=f"{name}{r}")
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        for k in range(20):
+            fmu.doStep(k * 1e-3, 1e-3)
+        fmu.terminate()
+        fmu.freeInstance()               # fmi2FreeInstance and dlclose
+        if fresh:
+            shutil.rmtree(unzip, ignore_errors=True)
+for unzip in kept.values():
+    shutil.rmtree(unzip, ignore_errors=True)
+assert not any(m == "harness" or m.startswith("harness.") for m in sys.modules)
+print("cycles done")
+"""
+
+
+def test_a_python_process_loads_and_frees_all_fmus_and_exits_cleanly(fmu_dir):
+    for run in range(3):
+        done = subprocess.run([sys.executable, "-c", CYCLES, str(fmu_dir), "4"], env=bare_environment(),
+                              capture_output=True, text=True, timeout=600)
+        assert done.returncode == 0 and "cycles done" in done.stdout, (run, done.returncode, done.stderr[-3000:])
+
+
+VALGRIND = shutil.which("valgrind")
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(VALGRIND is None, reason="valgrind detects the exit use-after-free deterministically")
+def test_no_invalid_memory_access_in_the_fmu_at_exit(fmu_dir):
+    """memcheck's errors whose stack runs through an FMU binary: none. With pythonfmu's
+    binary: "Invalid read of size 4 at finalizePythonInterpreter ... free'd by
+    __run_exit_handlers", in every run, whether or not glibc then aborts."""
+    cli = fmpy_cli()
+    cli = [sys.executable, *cli] if len(cli) == 1 else cli           # valgrind runs python itself
+    done = subprocess.run([VALGRIND, "--error-limit=no", *cli, "simulate", str(fmu_dir / "VehiclePlant.fmu"),
+                           "--stop-time", "0.01", "--output-interval", "1e-3"],
+                          env=bare_environment(), capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
-    info = python_info(done.stderr)
-    # The embedded interpreter runs this process's numpy (the same binary as the reference):
-    assert info["numpy"] == numpy.__file__, info
-    assert info["prefix"] == (sys.prefix if setting == "activated-environment" else sys.base_prefix), info
-    rows = rows_of(done.stdout)
-    assert len(rows) == N_STEPS
-    assert [row[0] for row in rows] == [(k + 1) * STEP for k in range(N_STEPS)]
-    assert [row[1:] for row in rows] == reference          # bit for bit (module docstring)
-
-
-def test_without_the_exit_fix_the_results_are_right_but_exit_may_abort(build, plant, reference):
-    """pythonfmu 0.7.0's use-after-free at exit (tests/c_host/pythonfmu_exit_fix.c)."""
-    env = host_environment(preload=(LIBPYTHON,), path_first=str(Path(sys.executable).parent))
-    done = run_host(build, plant, env)
-    assert [row[1:] for row in rows_of(done.stdout)] == reference
-    if done.returncode != 0:
-        # Heap corruption: glibc's abort, or a segmentation fault, after the last output.
-        assert done.returncode in (-signal.SIGABRT, -signal.SIGSEGV), (done.returncode,
-                                                                       done.stderr[-2000:])
-        pytest.xfail(f"pythonfmu 0.7.0: the host died at exit ({signal.Signals(-done.returncode).name}: "
-                     f"{done.stderr.strip().splitlines()[-1]}); LD_PRELOAD the exit fix")
+    blocks = re.split(r"\n==\d+== \n", done.stderr)
+    in_fmu = [b for b in blocks if re.search(r"==\d+== (Invalid|Conditional|Use of|Syscall|Mismatched)", b)
+              and ("binaries/linux64/" in b or "finalizePythonInterpreter" in b)]
+    assert not in_fmu, "\n\n".join(in_fmu)[-4000:]

@@ -248,3 +248,26 @@ def test_the_system_structure_files_are_checked(fmu_dir, tmp_path, capsys):
     assert main([str(broken)]) == 1
     out = capsys.readouterr().out
     assert f"{broken}: 1 problem(s)" in out and "z_r9" in out, out
+
+
+def test_a_system_structure_file_reaching_outside_is_reported(fmu_dir, tmp_path, capsys):
+    """An SSP whose road source climbs out of the archive to a real Road.fmu (a member of
+    that name makes it "a member"): reported with the element and the reason, not
+    checked as valid against the outside FMU."""
+    outside = tmp_path / "outside"
+    outside.mkdir()
+    (outside / "Road.fmu").write_bytes((fmu_dir / "Road.fmu").read_bytes())
+    source = f"resources/{'../' * len(outside.parts)}{outside.relative_to('/')}/Road.fmu"
+    path = tmp_path / "escape.ssp"
+    with zipfile.ZipFile(fmu_dir / "SemiActiveSuspension.ssp") as src, zipfile.ZipFile(path, "w") as dst:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "SystemStructure.ssd":
+                data = data.replace(b'source="resources/Road.fmu"', f'source="{source}"'.encode())
+            dst.writestr(info.filename, data)
+        dst.writestr(source, (fmu_dir / "Road.fmu").read_bytes())
+    assert main([str(path)]) == 1
+    out = capsys.readouterr().out
+    assert f"{path}: 1 problem(s)" in out, out
+    assert (f"ssd:Component[@name='road']/@source: {source!r} has a '.' or '..' segment, which can leave "
+            "its directory; allowed: resources/<name>.fmu, a member of the archive") in out, out

@@ -37,10 +37,7 @@ import pytest
 from fmpy import extract, read_model_description
 
 import build_fmu
-from harness import pythonfmu_exit
 from harness.fmu import Slave
-
-pythonfmu_exit.install()        # this process loads FMUs: pythonfmu 0.7.0's exit use-after-free
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = tuple(build_fmu.FMUS)
@@ -117,11 +114,8 @@ def test_two_instances_side_by_side_equal_each_alone(fmu_dir, tmp_path, name):
 CYCLE_SCRIPT = r"""
 import gc, json, shutil, sys, time
 from fmpy import extract
-from harness import pythonfmu_exit
 from harness.fmu import Slave
 
-if "--no-exit-fix" not in sys.argv:
-    pythonfmu_exit.install()            # else pythonfmu 0.7.0 may abort this process at exit
 path, mode, cycles, warm_up = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 model = path.rsplit("/", 1)[-1][:-4]
 unzip_dir = extract(path)               # one extraction for all cycles (removed at the end)

@@ -24,7 +24,7 @@
  *   --python-info  after the last step, print to stderr, prefixed "# python:", which
  *            interpreter the FMU embeds (sys.prefix, numpy and scipy files). It calls the
  *            Python C API by dlsym(RTLD_DEFAULT, ...), so it needs libpython loaded
- *            globally, as the FMU itself does (LD_PRELOAD).
+ *            globally, as the FMU's loader does (fmu_src/native/pythonfmu_loader.c).
  *
  * Time is start + k * h from the integer step counter, never accumulated.
  * Exit status: 0 on success; 2 usage; 3 loading; 4 an FMI call did not return fmi2OK or
