@@ -113,6 +113,7 @@ class HinfController(Fmi2Slave):
         measurement u = a_z1..4, v_s1..4 held."""
         a_z, v_s, n = u[0:4], u[4:8], self.table.substeps
         c_cmd, F_cmd = self.controller.step(a_z, v_s)
-        for _ in range(n - 1):
-            c_cmd, F_cmd = self.controller.step(a_z, v_s)
+        if n > 1:
+            for _ in range(n - 1):
+                c_cmd, F_cmd = self.controller.step(a_z, v_s)
         return c_cmd + F_cmd

@@ -63,4 +63,4 @@ class Road(Fmi2Slave):
         self.road = None        # the profile is 15 MB: free it now, not at the next GC
 
     def advance(self, time, step, u):
-        return list(self.road.heights(time + step))
+        return self.road.heights(time + step)

@@ -71,5 +71,5 @@ class VehiclePlant(Fmi2Slave):
         """One step with u = z_r1..4, c_cmd1..4, delta_f held; the outputs at its end."""
         if step != self.plant.dt:
             self.plant = self.plant.with_step(step)
-        self.plant.step(u[0:4], u[4:8], u[8])
+        self.plant.step_held(u)
         return self.plant.y.tolist()

@@ -553,8 +553,9 @@ def exit_initialization_mode(slave) -> None:
 
 
 def do_step(slave, current_time, step_size) -> bool:
-    """``Fmi2Slave.do_step``: the slave's ``advance(time, step, inputs)`` -> outputs, if
-    the instance and the step allow it and the outputs are finite; else fmi2Discard."""
+    """``Fmi2Slave.do_step``: the slave's ``advance(time, step, inputs)`` -> outputs (a
+    list or tuple of floats), if the instance and the step allow it and the outputs are
+    finite; else fmi2Discard."""
     table = slave.table
     u = table.values[table.input_slice]
     # The step path: one test in the usual case. A host's time may differ from the end of

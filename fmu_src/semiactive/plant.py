@@ -172,12 +172,16 @@ class DiscretePlant:
     def step(self, z_r, c_cmd, delta_f: float = 0.0) -> None:
         """Advance by one step with inputs held: road heights z_r [m] (4), coefficient
         commands c_cmd [N s/m] (4, clamped to [c_min, c_max] here), steer delta_f [rad]."""
+        self.step_held([*z_r, *c_cmd, delta_f])
+
+    def step_held(self, u: list) -> None:
+        """`step` with the nine inputs in one list [z_r1..4, c_cmd1..4, delta_f], which it
+        may change (the plant FMU's form: its inputs arrive as one list)."""
         lo, hi = self._c_min, self._c_max
-        held = list(z_r)
-        for c in c_cmd:
-            held.append(lo if c < lo else hi if c > hi else c)
-        held.append(delta_f)
-        self._held[:] = held
+        for i in range(4, 8):
+            c = u[i]
+            u[i] = lo if c < lo else hi if c > hi else c
+        self._held[:] = u
         # Predictor (F_d held), the damper forces it gives at the end of the step, and
         # the corrected step with F_d rising linearly to them.
         w, r, dF_d = self._w, self._r, self._dF_d
