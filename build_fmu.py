@@ -8,7 +8,7 @@ With all three FMUs in the output directory, the closed loop of the paper's main
 scenario is written next to them as ``SemiActiveSuspension.ssp`` and
 ``OspSystemStructure.xml``, and that of the coordinate-road scenario as
 ``SemiActiveSuspension_paper_coordinate.ssp``: one SSP per scenario, its one parameter set
-named after it (harness/structure.py, docs/interoperability.md).
+named after it (harness/structure/, docs/interoperability.md).
 
 On Linux every FMU's binary is then replaced by the project's loader
 (`install_loader`, fmu_src/native/pythonfmu_loader.c, compiled with gcc): the FMU loads and
@@ -198,7 +198,7 @@ def install_loader(fmu_path: Path, python: str | None = None) -> bool:
 
 def _write_structures(out: Path) -> None:
     """The paper scenarios' closed loops as SSP archives and the main one as
-    ``OspSystemStructure.xml`` next to the FMUs (harness/structure.py)."""
+    ``OspSystemStructure.xml`` next to the FMUs (harness/structure/)."""
     if str(HERE) not in sys.path:
         sys.path.insert(0, str(HERE))
     from harness import structure

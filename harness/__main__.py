@@ -7,14 +7,15 @@ import logging
 import sys
 from pathlib import Path
 
-from .config import ConfigError
-from .fmu import FmuError
-from .scenario import DESIGNS, Scenario, parse_override
-from .store import output_dir
-from .system import SCHEMES
+from harness.paths import DEFAULT_FMUS
+
+from harness.definition.config import ConfigError
+from harness.engine.fmu import FmuError
+from harness.definition.scenario import DESIGNS, Scenario, parse_override
+from harness.engine.files import output_dir
+from harness.engine.system import SCHEMES
 
 log = logging.getLogger(__name__)
-DEFAULT_FMUS = Path("build/fmus")
 
 EPILOG = """\
 examples:
@@ -33,7 +34,7 @@ examples:
 
 
 def _run(args) -> int:
-    from . import runner
+    from harness import runner
 
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario.from_data({}, "defaults")
     overrides = dict(parse_override(text) for text in args.set)
@@ -53,7 +54,7 @@ def _run(args) -> int:
 
 
 def _compare(args) -> int:
-    from .compare import compare
+    from harness.compare import compare
 
     compare(args.out, args.fmus, args.duration, args.seed, progress=True)
     print((Path(args.out) / "metrics.md").read_text())
@@ -61,14 +62,14 @@ def _compare(args) -> int:
 
 
 def _study(args) -> int:
-    from . import studies
+    from harness import studies
 
     output_dir(args.out)                # before the cluster starts and the runs are done
     return studies.run(args)
 
 
 def _bench(args) -> int:
-    from .bench import bench, report
+    from harness.bench import bench, report
 
     print(report(bench(args.fmus, args.repeat)))
     return 0
@@ -91,7 +92,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", nargs="?", type=Path, metavar="SCENARIO.toml",
                      help="scenario file (default: the built-in defaults, docs/cosimulation.md)")
     run.add_argument("--system", metavar="PATH",
-                     help="system: a name of harness/systems, or an SSP archive (.ssp) or "
+                     help="system: a name of harness/definition/systems, or an SSP archive (.ssp) or "
                           "OspSystemStructure.xml whose components, connections, parameter values, "
                           "step and stop time are the run's defaults (system; the FMUs are the file's)")
     run.add_argument("--scheme", choices=SCHEMES,
@@ -122,14 +123,14 @@ def parser() -> argparse.ArgumentParser:
     bench.add_argument("--repeat", type=int, default=5, metavar="N", help="repeats, median (5)")
     bench.set_defaults(func=_bench)
 
-    from . import check
+    from harness import check
     chk = sub.add_parser("check", help="FMI 2.0 compliance report per FMU; exit 1 on any problem",
                          epilog=check.EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     fmus(chk)
     check.add_arguments(chk)
     chk.set_defaults(func=check.run)
 
-    from . import studies
+    from harness import studies
     study = sub.add_parser("study", help="a paper study (frequency-response, damping, kw2, comparison) "
                                          "on Dask, resumable", epilog=EPILOG,
                            formatter_class=argparse.RawDescriptionHelpFormatter)

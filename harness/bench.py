@@ -22,10 +22,11 @@ import tempfile
 import time as clock
 from pathlib import Path
 
-from . import runner
-from .compare import SCENARIOS, available_designs
-from .fmu import Slave
-from .scenario import Scenario
+from harness import runner
+from harness.compare import available_designs
+from harness.paths import ROOT, SCENARIOS_DIR
+from harness.engine.fmu import Slave
+from harness.definition.scenario import Scenario
 
 FLOOR_SOURCE = Path(__file__).resolve().parent / "floor" / "FmiFloor.py"
 
@@ -39,7 +40,7 @@ def fmi_floor(calls, repeat: int = 5, steps: int = 20000) -> float:
                        check=True, capture_output=True)
         # The loader every FMU of the project ships (build_fmu.install_loader): the floor
         # then includes its forwarding, as the co-simulation's FMUs do.
-        root = str(Path(__file__).resolve().parents[1])
+        root = str(ROOT)
         if root not in sys.path:
             sys.path.insert(0, root)
         from build_fmu import install_loader
@@ -86,7 +87,7 @@ def bench(fmu_dir, repeat: int = 5) -> dict:
         of FMI calls per step, and ``fmi_floor_us``, their `fmi_floor` per step in us.
     """
     design = "hinf_susp" if "hinf_susp" in available_designs(fmu_dir) else "passive"
-    scenario = Scenario.load(SCENARIOS / "paper_antiphase.toml").with_overrides(
+    scenario = Scenario.load(SCENARIOS_DIR / "paper_antiphase.toml").with_overrides(
         {"design": design, "duration": 20.0, "step": 1e-3})
     runs = []
     for _ in range(repeat):

@@ -13,13 +13,13 @@ from pathlib import Path
 from matplotlib.figure import Figure      # no pyplot: PNGs through Agg, no display needed
 from scipy.signal import welch
 
-from . import runner
-from .results import T_SKIP, NonFiniteError, finite_metrics
-from .scenario import DESIGNS, Scenario
-from .store import atomic_file, output_dir, write_atomic
+from harness import runner
+from harness.paths import SCENARIOS_DIR
+from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
+from harness.definition.scenario import DESIGNS, Scenario
+from harness.engine.files import atomic_file, output_dir, write_atomic
 
 log = logging.getLogger(__name__)
-SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 ROADS = ("coordinate", "antiphase")
 LABELS = {"passive": "passive (non control)", "hinf_susp": "H∞ with susp. model",
           "hinf_nosusp": "H∞ without susp. model"}
@@ -40,7 +40,7 @@ def run_all(fmu_dir, duration: float, seed: int, progress: bool = False) -> dict
     """{road: {design: Result}} for the paper's scenarios, every available design."""
     designs, results = available_designs(fmu_dir), {}
     for road in ROADS:
-        base = Scenario.load(SCENARIOS / f"paper_{road}.toml")
+        base = Scenario.load(SCENARIOS_DIR / f"paper_{road}.toml")
         for design in designs:
             scenario = base.with_overrides({"design": design, "duration": duration, "road.seed": seed})
             log.info("running %s on the %s road", design, road)

@@ -19,14 +19,15 @@ from semiactive.controller import DiscreteController, HinfRuntime, PassiveContro
 from semiactive.plant import PLANT_OUTPUT_NAMES, DiscretePlant
 from semiactive.road import RoadInput, RoadProfile
 
-from .config import ConfigError
-from .master import simulate, step_count
-from .results import METRIC_SIGNALS, Result, finite_metrics, write_csv
-from . import structure
-from .scenario import Scenario
-from .store import output_dir, write_atomic
-from .structure import is_structure_file
-from .system import System, load_system
+from harness.definition.config import ConfigError
+from harness.engine.master import simulate, step_count
+from harness.engine.results import METRIC_SIGNALS, Result, finite_metrics, write_csv
+from harness import structure
+from harness.definition.scenario import Scenario
+from harness.engine.files import output_dir, write_atomic
+from harness.structure import is_structure_file
+from harness.definition.systems import load_system
+from harness.engine.system import System
 
 log = logging.getLogger(__name__)
 CONTROLLER_FMU = "HinfController.fmu"
@@ -94,7 +95,7 @@ def check_recording(scenario: Scenario, columns: int, budget: int = RECORDING_BU
 @contextlib.contextmanager
 def _system_and_fmus(scenario: Scenario, fmu_dir):
     """The scenario's system and the directory its FMU paths are relative to: ``fmu_dir``
-    for a shipped system; for a system structure file (harness/structure.py) its own
+    for a shipped system; for a system structure file (harness/structure/) its own
     FMUs (an SSP's extracted for the duration of the ``with``)."""
     if is_structure_file(scenario.system):
         st = structure.read(scenario.system)
@@ -105,7 +106,7 @@ def _system_and_fmus(scenario: Scenario, fmu_dir):
 
 
 def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None = None) -> Result:
-    """Co-simulate the scenario with the FMUs in ``fmu_dir`` (see `harness.master.simulate`);
+    """Co-simulate the scenario with the FMUs in ``fmu_dir`` (see `harness.engine.master.simulate`);
     ``scheme`` replaces the system's coupling scheme. A scenario whose system is a system
     structure file runs that file's FMUs (``fmu_dir`` is not used)."""
     with _system_and_fmus(scenario, fmu_dir) as (system, directory):

@@ -1,4 +1,4 @@
-"""The compliance checker (harness/check.py): the shipped FMUs pass, broken copies are caught.
+"""The compliance checker (harness/check/): the shipped FMUs pass, broken copies are caught.
 
 Each broken copy rewrites one thing in a shipped FMU's modelDescription.xml (the binary
 and resources are copied unchanged) and must be reported with its rule's specific message.

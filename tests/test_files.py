@@ -19,10 +19,11 @@ from fmpy.util import read_csv
 
 from harness import runner
 from harness.__main__ import main
-from harness.config import ConfigError
-from harness.results import NonFiniteError, Result
-from harness.scenario import SEED_MAX, Scenario
-from harness.store import FAILED, OK, UNSTORABLE, OutputError, RunStore, output_dir, run_key
+from harness.definition.config import ConfigError
+from harness.engine.results import NonFiniteError, Result
+from harness.definition.scenario import SEED_MAX, Scenario
+from harness.engine.files import OutputError, output_dir
+from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore, run_key
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "fmu_src"), str(ROOT)])}
@@ -85,9 +86,10 @@ WRITER = textwrap.dedent("""
     import json, sys, time
     from pathlib import Path
     import numpy as np
-    from harness import results, runner
-    from harness.results import Result
-    from harness.scenario import Scenario
+    from harness import runner
+    from harness.engine import results
+    from harness.engine.results import Result
+    from harness.definition.scenario import Scenario
 
     out, stage = Path(sys.argv[1]), sys.argv[2]
 

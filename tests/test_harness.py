@@ -9,14 +9,16 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
-from harness import master, runner
+from harness import runner
+from harness.engine import master
+from harness.paths import SYSTEMS_DIR
 from harness.__main__ import main
-from harness.config import ConfigError
-from harness.fmu import FmuError
-from harness.master import Event, simulate
-from harness.results import Result, write_csv
-from harness.scenario import DESIGNS, Scenario
-from harness.system import load_system
+from harness.definition.config import ConfigError
+from harness.engine.fmu import FmuError
+from harness.engine.master import Event, simulate
+from harness.engine.results import Result, write_csv
+from harness.definition.scenario import DESIGNS, Scenario
+from harness.definition.systems import load_system
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -79,7 +81,7 @@ def test_inputs_fed_from_scattered_bus_places_are_gathered(fmu_dir, tmp_path, mo
     # One road output feeding two plant inputs: no bus layout makes the plant's inputs
     # one run, so the master copies them into a buffer before its fmi2SetReal. On the
     # coordinate road z_r2 = z_r1 and z_r4 = z_r3, so the run must equal road_plant's.
-    text = (ROOT / "harness" / "systems" / "road_plant.toml").read_text()
+    text = (SYSTEMS_DIR / "road_plant.toml").read_text()
     fanned = text.replace('["road.z_r2", "plant.z_r2"]', '["road.z_r1", "plant.z_r2"]') \
                  .replace('["road.z_r4", "plant.z_r4"]', '["road.z_r3", "plant.z_r4"]')
     assert fanned != text
@@ -196,7 +198,7 @@ def test_fmu_error_mid_run_names_fmu_call_and_time_and_frees_all(fmu_dir, closed
     message = str(error.value)
     assert message.startswith("plant: fmi2DoStep at t = 0.5 s returned discard")
     # The plant's own log message, although the controller was instantiated after it
-    # (fmpy's logger proxy has one process-wide target; harness.fmu routes the messages).
+    # (fmpy's logger proxy has one process-wide target; harness.engine.fmu routes the messages).
     assert "input delta_f = nan is not allowed" in message
     assert error.value.fmu == "plant" and error.value.time == 0.5
     assert sorted(closed) == sorted(system.names)          # every instance terminated and freed

@@ -37,7 +37,7 @@ import pytest
 from fmpy import extract, read_model_description
 
 import build_fmu
-from harness.fmu import Slave
+from harness.engine.fmu import Slave
 
 ROOT = Path(__file__).resolve().parents[1]
 NAMES = tuple(build_fmu.FMUS)
@@ -114,7 +114,7 @@ def test_two_instances_side_by_side_equal_each_alone(fmu_dir, tmp_path, name):
 CYCLE_SCRIPT = r"""
 import gc, json, shutil, sys, time
 from fmpy import extract
-from harness.fmu import Slave
+from harness.engine.fmu import Slave
 
 path, mode, cycles, warm_up = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 model = path.rsplit("/", 1)[-1][:-4]

@@ -223,9 +223,10 @@ from fmpy import read_model_description  # noqa: E402
 from harness import runner, structure  # noqa: E402
 from harness.check import check_structure  # noqa: E402
 from harness.__main__ import main as cli  # noqa: E402
-from harness.config import ConfigError  # noqa: E402
-from harness.scenario import Scenario  # noqa: E402
-from harness.system import load_system  # noqa: E402
+from harness.definition.config import ConfigError  # noqa: E402
+from harness.definition.scenario import Scenario  # noqa: E402
+from harness.definition.systems import load_system  # noqa: E402
+from harness.paths import SYSTEMS_DIR  # noqa: E402
 
 FMU_NAMES = ("Road.fmu", "VehiclePlant.fmu", "HinfController.fmu")
 SLAVES = ("Road", "VehiclePlant", "HinfController")
@@ -394,7 +395,7 @@ def test_structure_file_errors_name_file_element_and_allowed(files, tmp_path, ol
 
 
 def test_a_system_that_is_no_file_is_refused():
-    with pytest.raises(ConfigError, match="system: no file 'missing.ssp'; allowed: a system of harness/sys"):
+    with pytest.raises(ConfigError, match="system: no file 'missing.ssp'; allowed: a system of harness/definition/sys"):
         _scenario(system="missing.ssp")
 
 
@@ -521,7 +522,7 @@ def test_an_osp_simulator_source_outside_its_directory_is_refused(files, tmp_pat
 
 def test_a_system_file_fmu_outside_the_fmu_directory_is_refused(tmp_path):
     path = tmp_path / "escape.toml"
-    path.write_text((structure.ROOT / "harness" / "systems" / "closed_loop.toml").read_text()
+    path.write_text((SYSTEMS_DIR / "closed_loop.toml").read_text()
                     .replace('fmu = "Road.fmu"', 'fmu = "../Road.fmu"'))
     with pytest.raises(ConfigError, match=r"components\[0\]\.fmu: '\.\./Road\.fmu' has a '\.' or '\.\.' segment"):
         load_system(path)

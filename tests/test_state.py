@@ -1,7 +1,7 @@
 """FMU state: fmi2GetFMUstate/SetFMUstate and Serialize/DeSerialize restore everything, bit for bit.
 
 The closed loop road -> plant -> controller (hinf_susp, antiphase road, Gauss-Seidel at
-1 ms, as harness/master.py couples it) is stepped to t = 1 s, the state of all three FMUs
+1 ms, as harness/engine/master.py couples it) is stepped to t = 1 s, the state of all three FMUs
 is taken, and the loop runs on to 2 s. Setting the states back, de-serializing them into
 the same instances, and de-serializing them into fresh instances must each repeat that
 second of outputs exactly (np.array_equal: the same code on the same doubles).
@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.fmu import Slave
+from harness.engine.fmu import Slave
 from semiactive.controller import DiscreteController, HinfRuntime
 from semiactive.fmi import MAX_STATE_BYTES, STATE_FORMAT, STATE_VERSION
 from semiactive.parameters import PlantParams
@@ -296,7 +296,7 @@ REFUSAL_SCRIPT = r"""
 import io, json, pickle, sys
 import numpy as np
 from fmpy.fmi1 import FMICallException
-from harness.fmu import Slave
+from harness.engine.fmu import Slave
 
 fmus, marker = sys.argv[1], sys.argv[2]
 H = 1e-3

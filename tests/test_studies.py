@@ -15,8 +15,8 @@ import pytest
 from distributed import Client
 
 from harness import studies
-from harness.results import NonFiniteError, Result
-from harness.store import FAILED, OK, UNSTORABLE, RunStore
+from harness.engine.results import NonFiniteError, Result
+from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore
 from harness.studies import (Comparison, Damping, FrequencyResponse, Kw2, antiphase_response, cosim_spec,
                              dask_client, execute, main, run_one, run_study, scenario_data)
 from semiactive.parameters import PlantParams

@@ -1,7 +1,7 @@
 """System structure files: the closed loop as an SSP 1.0 archive and as libcosim's
 ``OspSystemStructure.xml``, written from the harness's data and read back into it.
 
-One source of truth: both files are generated from a `System` (``harness/systems/*.toml``)
+One source of truth: both files are generated from a `System` (``harness/definition/systems/*.toml``)
 and a `Scenario` (``scenarios/*.toml``); the parameter values are exactly the start values
 `Scenario.parameters` gives the FMUs. Reading a file gives back the system and scenario
 data (`Structure.scenario_data`, the inverse of that mapping, checked by applying the
@@ -30,7 +30,7 @@ Files (docs/cosimulation.md, docs/interoperability.md):
   FMU; not written by the build.
 
 Reading treats a file as untrusted input: component sources must stay inside the archive
-(or the OSP file's directory, `harness.system.fmu_path_problem`), archives and XML are
+(or the OSP file's directory, `harness.engine.system.fmu_path_problem`), archives and XML are
 bounded (`MAX_ARCHIVE_MEMBERS`, `MAX_ARCHIVE_BYTES`, `MAX_XML_BYTES`) before and while
 they are read, XML may have no DOCTYPE; every refusal is a `ConfigError` naming the file,
 the element (or archive member) and the reason.
@@ -48,15 +48,15 @@ from pathlib import Path
 
 from fmpy import read_model_description
 
-from .config import ConfigError
-from .system import (COMPONENT_NAME, FMU_PATH_ALLOWED, SCHEMES, Component, Connection, System, fmu_path_problem,
-                     load_system, split)
+from harness.definition.config import ConfigError
+from harness.paths import MAIN_SCENARIO, SCENARIOS_DIR
+from harness.definition.systems import load_system
+from harness.engine.system import (COMPONENT_NAME, FMU_PATH_ALLOWED, SCHEMES, Component, Connection,
+                                   System, fmu_path_problem, split)
 
-ROOT = Path(__file__).resolve().parents[1]
 #: The paper's main scenario, written by build_fmu.py.
-MAIN_SCENARIO = ROOT / "scenarios" / "paper_antiphase.toml"
 #: The paper's scenarios; build_fmu.py writes an SSP archive of each (`ssp_file`).
-PAPER_SCENARIOS = (MAIN_SCENARIO, ROOT / "scenarios" / "paper_coordinate.toml")
+PAPER_SCENARIOS = (MAIN_SCENARIO, SCENARIOS_DIR / "paper_coordinate.toml")
 SSP_FILE = "SemiActiveSuspension.ssp"
 OSP_FILE = "OspSystemStructure.xml"
 SSD_FILE = "SystemStructure.ssd"
@@ -351,7 +351,7 @@ def write_structures(out_dir, scenarios=None, system=None) -> list[Path]:
     which of a component's bindings they apply (module docstring). The parameter values
     are `Scenario.parameters`, the step is the scenario's, the stop time its duration.
     """
-    from .scenario import Scenario
+    from harness.definition.scenario import Scenario
 
     out_dir = Path(out_dir)
     written = []
@@ -574,7 +574,7 @@ class Structure:
             scenarios do not know, a value the harness derives from another one and that
             disagrees with it, or a parameter the scenarios cannot set.
         """
-        from .scenario import CONTROLLER_KEYS, PLANT_KEYS, Scenario
+        from harness.definition.scenario import CONTROLLER_KEYS, PLANT_KEYS, Scenario
 
         source = str(self.path)
         if self.start not in (None, 0.0):
@@ -628,7 +628,7 @@ def _same(a, b) -> bool:
 
 
 def _settable(component: str, expected: dict) -> str:
-    from .scenario import CONTROLLER_KEYS, PLANT_KEYS
+    from harness.definition.scenario import CONTROLLER_KEYS, PLANT_KEYS
     keys = {"plant": ("V",) + PLANT_KEYS, "road": ("V", "road_class", "phase", "seed", "fade_in", "wheelbase"),
             "controller": ("design", "C_f", "C_r", "c_min", "c_max") + CONTROLLER_KEYS}.get(component, ())
     return ", ".join(keys) if keys else ", ".join(expected)

@@ -38,9 +38,9 @@ import numpy as np
 from fmpy import extract
 from tqdm import tqdm
 
-from .fmu import Slave
-from .results import Result
-from .system import System, split
+from harness.engine.fmu import Slave
+from harness.engine.results import Result
+from harness.engine.system import System, split
 
 log = logging.getLogger(__name__)
 #: Steps between progress-bar updates.

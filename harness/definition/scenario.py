@@ -15,10 +15,11 @@ from pathlib import Path
 from semiactive.parameters import FLAT_FIELDS, PlantParams
 from semiactive.road import PHASES, ROAD_CLASSES
 
-from .config import ConfigError, Table, read_toml
-from .master import Event
-from .results import T_SKIP
-from .system import System, available_systems, split
+from harness.definition.config import ConfigError, Table, read_toml
+from harness.engine.master import Event
+from harness.engine.results import T_SKIP
+from harness.definition.systems import available_systems
+from harness.engine.system import System, split
 
 #: Controller designs (the controller FMU's parameter ``design``).
 DESIGNS = ("passive", "hinf_susp", "hinf_nosusp")
@@ -81,14 +82,14 @@ class Scenario:
         """Check a scenario's content; errors name ``source``, the key and what is allowed.
 
         With ``system`` a system structure file (an SSP archive or an
-        OspSystemStructure.xml, harness/structure.py), the file's values (parameters,
+        OspSystemStructure.xml, harness/structure/), the file's values (parameters,
         step, stop time) are the defaults the other keys of ``data`` override.
         """
         top = Table(source, data)
         top.only(_TOP)
         system = _system(top)
         if system not in available_systems():
-            from . import structure
+            from harness import structure
             others = {key: value for key, value in data.items() if key != "system"}
             top = Table(source, _merge(structure.read(system).scenario_data(), others))
         road = top.table("road")
@@ -198,10 +199,10 @@ class Scenario:
 def _system(top: Table) -> str:
     """The ``system`` key: a shipped system's name, or the path of a system structure file
     (``.ssp`` or ``.xml``, relative to the working directory), which must exist."""
-    from .structure import is_structure_file
+    from harness.structure import is_structure_file
 
     value = top.data.get("system", Scenario.system)
-    allowed = (f"a system of harness/systems ({', '.join(available_systems())}) or the path of an "
+    allowed = (f"a system of harness/definition/systems ({', '.join(available_systems())}) or the path of an "
                "SSP archive (.ssp) or OspSystemStructure.xml (.xml)")
     if not isinstance(value, str):
         raise top.error("system", f"{value!r} has the wrong type", allowed)

@@ -16,7 +16,7 @@ with ``runs()``, the full parameter sets of its co-simulations, and ``report()``
 turns their records into numbers, figures and a summary. `execute` runs every missing
 record as a Dask task -- each synthesis and each co-simulation is one task; the FMUs
 load inside the worker processes -- and stores each record as it finishes
-(`harness.store`), so an interrupted study resumes where it stopped. A failed run is
+(`harness.studies.store`), so an interrupted study resumes where it stopped. A failed run is
 stored with its error and does not stop the others; on resume it is *not* retried
 (its failure is a result: the same parameters fail the same way) unless
 ``--retry-failed`` is given. ``bench`` measures the throughput of study runs on 1 and 2
@@ -66,16 +66,16 @@ from semiactive.parameters import PlantParams
 from semiactive.road import displacement_psd
 from semiactive.vehicle import passive_model
 
-from . import compare, runner
-from .config import read_toml
-from .results import T_SKIP, NonFiniteError, finite_metrics
-from .scenario import Scenario
-from .store import FAILED, OK, RunStore, finite_or_none, output_dir, run_key, write_atomic, write_json
+from harness import compare, runner
+from harness.paths import DEFAULT_FMUS, ROOT, SCENARIOS_DIR
+from harness.definition.config import read_toml
+from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
+from harness.definition.scenario import Scenario
+from harness.engine.files import finite_or_none, output_dir, write_atomic, write_json
+from harness.studies.store import FAILED, OK, RunStore, run_key
 
 log = logging.getLogger(__name__)
 
-ROOT = Path(__file__).resolve().parents[1]
-DEFAULT_FMUS = ROOT / "build" / "fmus"
 #: Signals each co-simulation records besides the metric signals (a_z, a_y).
 ROLL_SIGNALS = ("plant.a_phi", "plant.phi")
 
@@ -344,7 +344,7 @@ def execute(specs, out_dir, client, fmu_dir, *, retry_failed: bool = False, labe
     inside the worker processes, and every worker must see ``fmu_dir`` and ``out_dir``.
     A stored record that is unreadable or not its run's is set aside and the run done
     again; a result the store cannot hold (NaN) is stored as a failed run
-    (`harness.store.RunStore`), so one bad run never stops the others.
+    (`harness.studies.store.RunStore`), so one bad run never stops the others.
 
     Parameters
     ----------
@@ -897,7 +897,7 @@ class Comparison:
 
     def runs(self) -> list[dict]:
         return [{"kind": "compare", "duration": self.duration, "seed": self.seed,
-                 "scenarios": {road: read_toml(compare.SCENARIOS / f"paper_{road}.toml") for road in compare.ROADS}}]
+                 "scenarios": {road: read_toml(SCENARIOS_DIR / f"paper_{road}.toml") for road in compare.ROADS}}]
 
     def report(self, runs: Execution, out: Path) -> tuple[dict, str]:
         rec = runs.get(self.runs()[0])
@@ -1181,6 +1181,3 @@ def main(argv=None) -> int:
     logging.getLogger("distributed").setLevel(logging.WARNING)
     return run(args)
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -9,7 +9,7 @@ import numpy as np
 
 from semiactive.iso2631 import weighted_rms
 
-from .store import atomic_file
+from harness.engine.files import atomic_file
 
 #: Start of the metrics window [s]: the first second holds the ISO filters' start-up and
 #: the road's fade-in (docs/model.md §7).
@@ -79,10 +79,10 @@ def write_csv(path, result: Result, every: int = 1, before_replace=None) -> str:
     A header of quoted names, ``"time"`` first, then one row per time, values
     comma-separated in the shortest form that reads back to the same double (what
     fmpy's ``str(numpy.float64)`` gives). The file appears under ``path`` only when
-    complete (`harness.store.atomic_file`): ``fmpy.util.read_csv`` reads a cut-off CSV
+    complete (`harness.engine.files.atomic_file`): ``fmpy.util.read_csv`` reads a cut-off CSV
     without complaint, so a killed write must not leave one under the final name.
     ``before_replace`` is called once the file is complete, right before it replaces
-    ``path`` (`harness.store.atomic_file`).
+    ``path`` (`harness.engine.files.atomic_file`).
 
     Returns
     -------

@@ -21,7 +21,7 @@ layers of checks (docs/interoperability.md lists every rule):
 
 System structure files (an SSP archive ``.ssp``, an ``OspSystemStructure.xml``) are
 checked by `check_structure`: the SSD against the SSP 1.0 schemas, and what the harness
-checks when it reads one (harness/structure.py).
+checks when it reads one (harness/structure/).
 
 The runtime checks run in a child process (the same interpreter): an FMU that crashes its
 host -- pythonfmu 0.7 turns a Python exception into fmi2Fatal and later a double free --
@@ -48,8 +48,8 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
 
-DEFAULT_FMUS = Path("build/fmus")
-ROOT = Path(__file__).resolve().parents[1]
+from harness.paths import DEFAULT_FMUS, ROOT
+
 _RESULT = "HARNESS-CHECK-RESULT "          # prefix of the child's result line on stdout
 RUNTIME_TIMEOUT = 300.0                     # s, for the child process of one FMU
 SMOKE_STEPS = 10
@@ -1097,9 +1097,9 @@ def check_structure(path) -> list[str]:
     extracted within the reader's limits (`harness.structure.fmu_directory`)."""
     from fmpy import read_model_description
 
-    from .config import ConfigError
-    from .structure import fmu_directory, read
-    from .system import split
+    from harness.definition.config import ConfigError
+    from harness.structure import fmu_directory, read
+    from harness.engine.system import split
 
     problems, variables = [], {}
     try:
@@ -1163,7 +1163,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args) -> int:
     """Check the FMUs named by `args` (from `add_arguments`); 0 if all are compliant, else 1."""
-    from .structure import is_structure_file
+    from harness.structure import is_structure_file
 
     paths = _fmu_paths(args)
     if not paths:
@@ -1213,6 +1213,3 @@ def main(argv=None) -> int:
     add_arguments(parser)
     return run(parser.parse_args(argv))
 
-
-if __name__ == "__main__":
-    sys.exit(main())
