@@ -10,15 +10,13 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from semiactive.controller import V_EPS, V_EPS_RANGE, DiscreteController, HinfRuntime, PassiveController
 from semiactive import fmi
+from semiactive.domain import DESIGNS, STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
 from semiactive.parameters import FLAT_FIELDS, DamperParams, PlantParams, check_plant_params
 
-STEP = 1e-3          # s, the exchange step the designs are discretised for
 #: s, the longest communication step: taken as sub-steps of STEP with the measurement held.
 MAX_STEP = 10.0
-DESIGNS = ("passive", "hinf_susp", "hinf_nosusp")
 CONTROLLER_DIR = "controllers"
-_WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 _D = DamperParams()
 
 
@@ -39,13 +37,13 @@ VARIABLES = (
              "stroke velocity below which the converter fades its force command out",
              min=V_EPS_RANGE[0], max=V_EPS_RANGE[1]),
 ) + tuple(Variable(f"a_z{i}", "input", 0.0, "m/s2", f"body vertical acceleration above the {w} wheel")
-          for i, w in enumerate(_WHEELS, 1)) \
+          for i, w in enumerate(WHEELS, 1)) \
   + tuple(Variable(f"v_s{i}", "input", 0.0, "m/s", f"{w} suspension stroke velocity")
-          for i, w in enumerate(_WHEELS, 1)) \
+          for i, w in enumerate(WHEELS, 1)) \
   + tuple(Variable(f"c_cmd{i}", "output", 0.0, "N.s/m", f"damping-coefficient command of the {w} damper")
-          for i, w in enumerate(_WHEELS, 1)) \
+          for i, w in enumerate(WHEELS, 1)) \
   + tuple(Variable(f"F_cmd{i}", "output", 0.0, "N", f"H-infinity actuator-force command at the {w} corner")
-          for i, w in enumerate(_WHEELS, 1))
+          for i, w in enumerate(WHEELS, 1))
 
 
 _DAMPER_PARAMETERS = ("C_f", "C_r", "c_min", "c_max")

@@ -3,6 +3,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
 from semiactive import fmi
+from semiactive.domain import DEFAULT_SPEED, FADE_IN, STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
 from semiactive.parameters import FLAT_FIELDS
 from semiactive.road import FADE_IN_RANGE, PHASES, ROAD_CLASSES, SEED_RANGE, RoadInput, RoadProfile
@@ -10,20 +11,19 @@ from semiactive.road import FADE_IN_RANGE, PHASES, ROAD_CLASSES, SEED_RANGE, Roa
 #: The plant's speed range; the wheelbase that of l_f + l_r.
 SPEED_RANGE = FLAT_FIELDS["V"][1].metadata["range"]
 WHEELBASE_RANGE = (0.2, 20.0)
-_WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 
 VARIABLES = (
-    Variable("V", "parameter", 16.7, "m/s", "forward speed", min=SPEED_RANGE[0], max=SPEED_RANGE[1]),
+    Variable("V", "parameter", DEFAULT_SPEED, "m/s", "forward speed", min=SPEED_RANGE[0], max=SPEED_RANGE[1]),
     Variable("road_class", "parameter", "C", "", f"ISO 8608 road class, one of {', '.join(ROAD_CLASSES)}"),
     Variable("phase", "parameter", "coordinate", "", f"right track relative to left: {' or '.join(PHASES)}"),
     Variable("seed", "parameter", 1, "", "seed of the random phases; the same seed gives the same road",
              min=SEED_RANGE[0], max=SEED_RANGE[1]),
     Variable("wheelbase", "parameter", 2.8, "m", "front-to-rear axle distance L; rear delay L / V",
              min=WHEELBASE_RANGE[0], max=WHEELBASE_RANGE[1]),
-    Variable("fade_in", "parameter", 10.0, "m", "distance over which the road rises from flat to the profile",
+    Variable("fade_in", "parameter", FADE_IN, "m", "distance over which the road rises from flat to the profile",
              min=FADE_IN_RANGE[0], max=FADE_IN_RANGE[1]),
 ) + tuple(Variable(f"z_r{i}", "output", 0.0, "m", f"road height under the {w} wheel")
-          for i, w in enumerate(_WHEELS, 1))
+          for i, w in enumerate(WHEELS, 1))
 
 
 @fmi.slave
@@ -32,7 +32,7 @@ class Road(Fmi2Slave):
 
     author = "semiactive-suspension"
     description = "ISO 8608 random road (classes A-H), coordinate or antiphase, exact front-to-rear delay"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=1e-3)
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=STEP)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

@@ -3,6 +3,7 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
 from semiactive import fmi
+from semiactive.domain import STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
 from semiactive.parameters import FLAT_FIELDS, PlantParams, check_plant_params
 from semiactive.plant import PLANT_OUTPUT_INFO, DiscretePlant
@@ -11,12 +12,10 @@ from semiactive.plant import PLANT_OUTPUT_INFO, DiscretePlant
 #: through directly (docs/fmus.md).
 OUTPUTS = {n: info for n, info in PLANT_OUTPUT_INFO.items() if not n.startswith("z_t")}
 
-STEP = 1e-3   # s, the exchange step the plant is discretised for (others are rebuilt on demand)
 #: s, the longest communication step: the road and the commands are held over a step, and
 #: the damper force follows a first-order hold, so accuracy fades beyond a few ms
 #: (docs/fmus.md); 0.1 s still resolves the 1-2 Hz body modes.
 MAX_STEP = 0.1
-_WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 _DEFAULTS = PlantParams().flat()
 
 VARIABLES = (
@@ -24,10 +23,10 @@ VARIABLES = (
                    **dict(zip(("min", "max"), f.metadata["range"] or ())))
           for name, (_, f) in FLAT_FIELDS.items())
     + tuple(Variable(f"z_r{i}", "input", 0.0, "m", f"road height under the {w} wheel")
-            for i, w in enumerate(_WHEELS, 1))
+            for i, w in enumerate(WHEELS, 1))
     + tuple(Variable(f"c_cmd{i}", "input", _DEFAULTS["C_f" if i < 3 else "C_r"], "N.s/m",
                      f"damping-coefficient command of the {w} damper, clamped to [c_min, c_max]")
-            for i, w in enumerate(_WHEELS, 1))
+            for i, w in enumerate(WHEELS, 1))
     + (Variable("delta_f", "input", 0.0, "rad", "front-wheel steer angle (0 in the paper)"),)
     + tuple(Variable(name, "output", 0.0, unit, description)
             for name, (unit, description) in OUTPUTS.items())

@@ -16,7 +16,8 @@ from scipy.signal import welch
 from harness import runner
 from harness.paths import SCENARIOS_DIR
 from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
-from harness.definition.scenario import DESIGNS, Scenario
+from harness.definition.scenario import Scenario
+from semiactive.domain import DESIGNS
 from harness.engine.files import atomic_file, output_dir, write_atomic
 
 log = logging.getLogger(__name__)

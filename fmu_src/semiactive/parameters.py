@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, fields, replace
 
+from .domain import DEFAULT_SPEED
+
 
 def _param(default, unit: str, description: str, range: tuple[float, float] | None = None):
     """A dataclass field carrying its unit, description (with its source) and plausible
@@ -126,7 +128,7 @@ class PlantParams:
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     suspension: SuspensionParams = field(default_factory=SuspensionParams)
     damper: DamperParams = field(default_factory=DamperParams)
-    V: float = _param(16.7, "m/s", "forward speed (60 km/h), Sec. 3.4 and 4.1", range=(0.5, 100.0))
+    V: float = _param(DEFAULT_SPEED, "m/s", "forward speed (60 km/h), Sec. 3.4 and 4.1", range=(0.5, 100.0))
     use_suspension_model: bool = _param(
         True, "", "true: tire slip includes toe change (Table 2 A) and scuff (B) from suspension "
         "stroke, the paper's suspension model; false: the general model without them")

@@ -18,9 +18,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
+from .domain import WHEELS
 from .parameters import PlantParams
 from .vehicle import (DELTA_IN, F_IN, N_STATES, OUTPUT_INFO, OUTPUT_NAMES, V_S_OUT, Z_R_IN,
-                      LinearModel, _AT, vehicle_model)
+                      LinearModel, vehicle_model)
 
 #: Damper lag states follow the 20 vehicle states.
 C_STATE = slice(N_STATES, N_STATES + 4)
@@ -29,8 +30,8 @@ N_PLANT_STATES = N_STATES + 4
 #: and the damping coefficients after the lag.
 PLANT_OUTPUT_INFO = {
     **OUTPUT_INFO,
-    **{f"F_d{i}": ("N", f"{w} damper force c * v_s, > 0 resisting extension") for i, w in enumerate(_AT, 1)},
-    **{f"c_{i}": ("N.s/m", f"{w} damping coefficient after the lag") for i, w in enumerate(_AT, 1)},
+    **{f"F_d{i}": ("N", f"{w} damper force c * v_s, > 0 resisting extension") for i, w in enumerate(WHEELS, 1)},
+    **{f"c_{i}": ("N.s/m", f"{w} damping coefficient after the lag") for i, w in enumerate(WHEELS, 1)},
 }
 PLANT_OUTPUT_NAMES = tuple(PLANT_OUTPUT_INFO)
 PLANT_OUTPUT_INDEX = {name: i for i, name in enumerate(PLANT_OUTPUT_NAMES)}

@@ -17,12 +17,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .domain import FADE_IN, PHASES
+
 ROAD_CLASSES = ("A", "B", "C", "D", "E", "F", "G", "H")
 N0 = 0.1  # reference spatial frequency n0 [cycle/m]
 GD_A = 16e-6  # geometric-mean Gd(n0) of class A [m^3]
 CLASS_STEP = 4.0  # ratio of Gd(n0) between consecutive classes (a 6 dB step)
 WAVINESS = 2.0  # ISO 8608 exponent w in Gd(n) = Gd(n0) (n/n0)^-w
-PHASES = ("coordinate", "antiphase")
 #: Seeds the Road FMU takes: its seed is an fmi2Integer (32-bit), and numpy's generator
 #: needs seeds >= 0; a larger seed would wrap on its way into the FMU.
 SEED_RANGE = (0, 2**31 - 1)
@@ -238,7 +239,7 @@ class RoadInput:
     __slots__ = ("profile", "speed", "wheelbase", "phase", "fade_in", "_sign")
 
     def __init__(self, profile: RoadProfile, speed: float, wheelbase: float = 2.8,
-                 phase: str = "coordinate", fade_in: float = 10.0):
+                 phase: str = "coordinate", fade_in: float = FADE_IN):
         _require(np.isfinite(speed) and speed > 0, "speed", speed, "finite speed > 0 m/s")
         _require(np.isfinite(wheelbase) and wheelbase > 0, "wheelbase", wheelbase, "finite wheelbase > 0 m")
         _require(phase in PHASES, "phase", phase, ", ".join(PHASES))

@@ -36,6 +36,7 @@ from scipy.signal import cont2discrete
 from slycot import sb10ad
 from slycot.exceptions import SlycotError
 
+from .domain import DEFAULT_SPEED, STEP
 from . import closed_loop, controller, iso2631, parameters, plant, road, vehicle
 from .controller import DiscreteController
 from .parameters import PlantParams
@@ -372,12 +373,12 @@ def _design(design: str) -> Design:
     return DESIGNS[design]
 
 
-def design_params(design: str, V: float = 16.7) -> PlantParams:
+def design_params(design: str, V: float = DEFAULT_SPEED) -> PlantParams:
     """The design model's parameters of a named design at speed V [m/s]."""
     return PlantParams(V=V, use_suspension_model=_design(design).use_suspension_model)
 
 
-def synthesize(design: str, K_w2: float | None = None, V: float = 16.7, dt: float = 1e-3
+def synthesize(design: str, K_w2: float | None = None, V: float = DEFAULT_SPEED, dt: float = STEP
                ) -> DiscreteController:
     """Synthesise a named design and discretise it (bilinear transform) at ``dt``.
 
@@ -490,8 +491,8 @@ def _cache_key(design: str, K_w2: float, V: float, dt: float) -> str:
     return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
 
-def cached_design(design: str, cache_dir, K_w2: float | None = None, V: float = 16.7,
-                  dt: float = 1e-3) -> DiscreteController:
+def cached_design(design: str, cache_dir, K_w2: float | None = None, V: float = DEFAULT_SPEED,
+                  dt: float = STEP) -> DiscreteController:
     """``synthesize`` through a cache of ``.npz`` files in ``cache_dir``.
 
     The key hashes every input: design, K_w2, V, dt, the design model's parameters, the

@@ -12,6 +12,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from semiactive.domain import DEFAULT_SPEED, DESIGNS, FADE_IN, STEP
 from semiactive.parameters import FLAT_FIELDS, PlantParams
 from semiactive.road import PHASES, ROAD_CLASSES
 
@@ -22,7 +23,6 @@ from harness.definition.systems import available_systems
 from harness.engine.system import System, split
 
 #: Controller designs (the controller FMU's parameter ``design``).
-DESIGNS = ("passive", "hinf_susp", "hinf_nosusp")
 #: Plant parameters a scenario may set: all of the plant's but V, which is ``speed``.
 PLANT_KEYS = tuple(name for name in FLAT_FIELDS if name != "V")
 #: Controller parameters a scenario may set; its damping range and passive damping are
@@ -46,7 +46,7 @@ class Road:
     phase: str = "coordinate"     # coordinate | antiphase (paper Fig. 5)
     road_class: str = "C"         # ISO 8608 class, A..H
     seed: int = 1                 # seed of the random phases
-    fade_in: float = 10.0         # m, ramp from flat to the profile (docs/model.md §7)
+    fade_in: float = FADE_IN      # m, ramp from flat to the profile (docs/model.md §7)
 
 
 @dataclass(frozen=True)
@@ -62,9 +62,9 @@ class Scenario:
     description: str = ""
     system: str = "closed_loop"
     design: str = "passive"
-    speed: float = 16.7           # m/s (60 km/h, paper Sec. 4.1)
+    speed: float = DEFAULT_SPEED  # m/s (60 km/h, paper Sec. 4.1)
     duration: float = 20.0        # s
-    step: float = 1e-3            # s, communication step
+    step: float = STEP            # s, communication step
     road: Road = Road()
     plant: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)

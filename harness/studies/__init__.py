@@ -61,6 +61,7 @@ from scipy.stats import spearmanr
 from tqdm import tqdm
 
 from semiactive import synthesis
+from semiactive.domain import DEFAULT_SPEED, FADE_IN, STEP
 from semiactive.iso2631 import weighting_gain
 from semiactive.parameters import PlantParams
 from semiactive.road import displacement_psd
@@ -82,7 +83,7 @@ ROLL_SIGNALS = ("plant.a_phi", "plant.phi")
 
 # -- Run specifications -------------------------------------------------------------------
 
-def scenario_data(phase: str, duration: float, *, design: str = "passive", speed: float = 16.7,
+def scenario_data(phase: str, duration: float, *, design: str = "passive", speed: float = DEFAULT_SPEED,
                   seed: int = 1, road_class: str = "C", **plant) -> dict:
     """A scenario of the harness (``scenarios/*.toml`` as a dict) with every plant parameter.
 
@@ -110,8 +111,8 @@ def scenario_data(phase: str, duration: float, *, design: str = "passive", speed
     values = PlantParams().with_values(**plant).flat()
     del values["V"]
     return {"system": "road_plant" if design == "passive" else "closed_loop", "design": design,
-            "speed": float(speed), "duration": float(duration), "step": 1e-3,
-            "road": {"phase": phase, "class": road_class, "seed": int(seed), "fade_in": 10.0},
+            "speed": float(speed), "duration": float(duration), "step": STEP,
+            "road": {"phase": phase, "class": road_class, "seed": int(seed), "fade_in": FADE_IN},
             "plant": {k: (v if isinstance(v, bool) else float(v)) for k, v in values.items()},
             "record": {"variables": list(ROLL_SIGNALS)}}
 
@@ -122,7 +123,7 @@ def cosim_spec(scenario: dict, synthesis: dict | None = None) -> dict:
     return {"kind": "cosim", "scenario": scenario, "synthesis": synthesis}
 
 
-def synthesis_spec(design: str, K_w2: float, V: float = 16.7, dt: float = 1e-3) -> dict:
+def synthesis_spec(design: str, K_w2: float, V: float = DEFAULT_SPEED, dt: float = STEP) -> dict:
     """An H-infinity synthesis run (`semiactive.synthesis.synthesize`).
 
     Besides the arguments, the spec holds what else decides the controller: the weight
@@ -703,7 +704,7 @@ class Damping:
     c_hi: float = 5000.0         # N s/m
     spacing: float = 250.0       # N s/m
     duration: float = 20.0       # s
-    speed: float = 16.7          # m/s (Sec. 3.4)
+    speed: float = DEFAULT_SPEED  # m/s (Sec. 3.4)
     seed: int = 1
     paper: tuple[float, float] = (2000.0, 1300.0)   # Sec. 2.3: C_f, C_r
     near: float = 1.0            # %: grid points this close to the minimum of the sum are listed
@@ -804,7 +805,7 @@ class Kw2:
     K_w2: tuple[float, ...] = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 4000.0, 6000.0)
     designs: tuple[str, ...] = ("hinf_susp", "hinf_nosusp")
     duration: float = 20.0       # s
-    speed: float = 16.7          # m/s (Sec. 3.4)
+    speed: float = DEFAULT_SPEED  # m/s (Sec. 3.4)
     seed: int = 1
 
     def quick(self) -> "Kw2":
