@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from semiactive import iso2631
 from semiactive.iso2631 import weighted_rms, weighting, weighting_gain
 
 # ISO 2631-1:1997 Table 3 factors at nominal one-third-octave frequencies [Hz]
@@ -91,3 +92,17 @@ def test_bad_names_and_arguments():
         weighted_rms(x, 1e-3, "Wk", t_skip=2.0)
     with pytest.raises(ValueError, match=r"t_skip=-1"):
         weighted_rms(x, 1e-3, "Wk", t_skip=-1.0)
+
+
+@pytest.mark.parametrize("name", ("Wk", "Wd"))
+@pytest.mark.parametrize("dt", (5e-4, 1e-3, 2e-3))
+def test_the_metrics_filter_is_scipys_to_the_last_bit(name, dt):
+    """`bilinear` and `sosfilt` repeat scipy.signal's arithmetic operation for operation
+    (so that a metric does not import scipy.signal): the same doubles, not merely close
+    ones -- compared with the installed scipy (1.17), exactly."""
+    from scipy import signal
+    sections = iso2631._sections(name, True)
+    ours = [iso2631.bilinear(n, d, 1.0 / dt) for n, d in sections]
+    assert ours == [np.concatenate(signal.bilinear(n, d, fs=1.0 / dt)).tolist() for n, d in sections]
+    x = np.random.default_rng(7).normal(size=5000)
+    assert np.array_equal(iso2631.sosfilt(ours, x.tolist()), signal.sosfilt(np.array(ours), x))

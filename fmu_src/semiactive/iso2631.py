@@ -22,7 +22,6 @@ from functools import reduce
 from typing import NamedTuple
 
 import numpy as np
-from scipy import signal
 
 Q_BAND = 1.0 / np.sqrt(2.0)  # Butterworth Q of the band-limiting filters
 
@@ -161,6 +160,45 @@ def weighted_rms(sig, dt: float, name: str, t_skip: float = 1.0) -> float:
     skip = int(round(t_skip / dt)) if t_skip >= 0 else -1
     if not 0 <= skip < x.size:
         raise ValueError(f"t_skip={t_skip!r} is invalid; allowed: 0 <= t_skip < duration {x.size * dt} s")
-    sos = np.vstack([np.concatenate(signal.bilinear(n, d, fs=1.0 / dt)) for n, d in _sections(name, True)])
-    y = signal.sosfilt(sos, x)[skip:]
+    y = np.array(sosfilt([bilinear(n, d, 1.0 / dt) for n, d in _sections(name, True)], x.tolist()))[skip:]
     return float(np.sqrt(np.mean(y * y)))
+
+
+# The two scipy.signal functions the metrics need, written out so that computing a
+# metric does not import scipy.signal (0.8 s, most of a `harness run` command's start,
+# docs/performance.md). Both repeat scipy 1.17's arithmetic operation for operation, so
+# the results are the same doubles (tests/test_iso2631.py compares them).
+
+def bilinear(b, a, fs: float) -> list[float]:
+    """One second-order section [b0, b1, b2, 1, a1, a2] of the analogue (b, a) (descending
+    powers of s, degree <= 2) by the bilinear transform at ``fs`` [Hz], no prewarping:
+    ``scipy.signal.bilinear`` followed by its normalisation."""
+    b, a = np.trim_zeros(np.atleast_1d(b), "f"), np.trim_zeros(np.atleast_1d(a), "f")
+    fac = np.sqrt(fs * 2)
+    zp1 = np.polynomial.Polynomial((+1, 1)) / fac      # (z + 1) / fac
+    zm1 = np.polynomial.Polynomial((-1, 1)) * fac      # (z - 1) * fac
+    n = max(len(a), len(b)) - 1
+    num = sum(b_ * zp1**(n - q) * zm1**q for q, b_ in enumerate(b[::-1])).coef[::-1]
+    den = np.trim_zeros(sum(a_ * zp1**(n - p) * zm1**p for p, a_ in enumerate(a[::-1])).coef[::-1], "f")
+    num, den = num / den[0], den / den[0]
+    if n != 2 or abs(num[0]) <= 1e-14:
+        raise ValueError(f"bilinear: ({b}, {a}) is not a second-order section with a nonzero leading numerator")
+    return [*num.tolist(), *den.tolist()]
+
+
+def sosfilt(sections, x: list) -> list[float]:
+    """``scipy.signal.sosfilt`` of the samples ``x`` (zero initial state) through the
+    cascade of second-order ``sections`` [b0, b1, b2, 1, a1, a2], transposed direct form
+    II, section after section over the whole signal (the same operations per sample as
+    scipy's sample-after-sample loop)."""
+    for b0, b1, b2, _, a1, a2 in sections:
+        z0 = z1 = 0.0
+        y = []
+        append = y.append
+        for xn in x:
+            yn = b0 * xn + z0
+            z0 = b1 * xn - a1 * yn + z1
+            z1 = b2 * xn - a2 * yn
+            append(yn)
+        x = y
+    return x

@@ -6,7 +6,6 @@ Input") or a decision recorded in ``docs/model.md`` (cited as "model.md §N").
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, fields, replace
 
 from .domain import DEFAULT_SPEED

@@ -20,7 +20,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from .domain import WHEELS
+from .domain import WHEELS as WHEEL_NAMES
 from .parameters import PlantParams
 
 WHEELS = (1, 2, 3, 4)
@@ -80,10 +80,10 @@ OUTPUT_NAMES = (
 OUTPUT_INDEX = {name: i for i, name in enumerate(OUTPUT_NAMES)}
 #: Unit and description of each output.
 OUTPUT_INFO = {
-    **{f"a_z{i}": ("m/s2", f"body vertical acceleration above the {w} wheel") for i, w in enumerate(WHEELS, 1)},
-    **{f"v_s{i}": ("m/s", f"{w} suspension stroke velocity, > 0 extending") for i, w in enumerate(WHEELS, 1)},
-    **{f"z_s{i}": ("m", f"{w} suspension stroke (Eq. 2), > 0 extended") for i, w in enumerate(WHEELS, 1)},
-    **{f"z_t{i}": ("m", f"{w} tire deflection z_r - z_u (Eq. 2), > 0 compressed") for i, w in enumerate(WHEELS, 1)},
+    **{f"a_z{i}": ("m/s2", f"body vertical acceleration above the {w} wheel") for i, w in enumerate(WHEEL_NAMES, 1)},
+    **{f"v_s{i}": ("m/s", f"{w} suspension stroke velocity, > 0 extending") for i, w in enumerate(WHEEL_NAMES, 1)},
+    **{f"z_s{i}": ("m", f"{w} suspension stroke (Eq. 2), > 0 extended") for i, w in enumerate(WHEEL_NAMES, 1)},
+    **{f"z_t{i}": ("m", f"{w} tire deflection z_r - z_u (Eq. 2), > 0 compressed") for i, w in enumerate(WHEEL_NAMES, 1)},
     "a_z": ("m/s2", "body vertical acceleration at the CoG"),
     "a_y": ("m/s2", "body lateral acceleration at the CoG, Eq. 8 (y to the left)"),
     "a_phi": ("rad/s2", "body roll acceleration"),
@@ -96,7 +96,7 @@ OUTPUT_INFO = {
     "dtheta": ("rad/s", "body pitch rate"),
     "beta": ("rad", "vehicle side-slip angle at the CoG"),
     "gamma": ("rad/s", "yaw rate"),
-    **{f"F_y{i}": ("N", f"{w} tire side force (Eqs. 3-5), > 0 to the left") for i, w in enumerate(WHEELS, 1)},
+    **{f"F_y{i}": ("N", f"{w} tire side force (Eqs. 3-5), > 0 to the left") for i, w in enumerate(WHEEL_NAMES, 1)},
 }
 assert tuple(OUTPUT_INFO) == OUTPUT_NAMES
 A_Z_OUT = slice(0, 4)
