@@ -9,6 +9,12 @@ Two layers, as in FMPy: the life-cycle calls go through fmpy's ``FMU2Slave`` wra
 the master's step path calls the library's ``fmi2DoStep``/``fmi2GetReal``/``fmi2SetReal``
 directly (`function`) with preallocated ctypes arrays and checks the returned status with
 `check` (docs/performance.md).
+
+The compliance checker (harness/check/) runs its instances on the same class, with what
+a checker needs and the master does not: `try_call` returns the status instead of
+raising, `journal` collects the messages of several instances in the order logged,
+`count_memory` counts the memory callbacks, `release` frees an instance without
+unloading its library.
 """
 from __future__ import annotations
 
@@ -29,6 +35,7 @@ from fmpy import calloc, free
 log = logging.getLogger(__name__)
 #: A C function returning an int, with no declared arguments (`Slave.bound_call`).
 _UNTYPED = ctypes.CFUNCTYPE(ctypes.c_int)
+#: The names of the FMI 2.0 status codes fmi2OK (0) to fmi2Pending (5).
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 #: Live instances by the componentEnvironment their FMU passes back to the logger.
@@ -42,13 +49,18 @@ def _route(env, instance, status, category, message):
     instance by componentEnvironment."""
     slave = _INSTANCES.get(env)
     if slave is None:
-        log.warning("%s: [%s] %s", instance.decode(errors="replace"), STATUS[status] if 0 <= status < 6
-                    else status, message.decode(errors="replace"))
+        log.warning("%s: [%s] %s", instance.decode(errors="replace"), status_name(status),
+                    message.decode(errors="replace"))
     else:
-        slave._log(status, message)
+        slave._log(status, message, instance)
 
 
 _LOGGER = fmi2CallbackLoggerTYPE(_route)
+
+
+def status_name(status: int) -> str:
+    """"ok", "warning", ... of an FMI status code; the number itself if it is none."""
+    return STATUS[status] if 0 <= status < len(STATUS) else str(status)
 
 
 class FmuError(RuntimeError):
@@ -59,7 +71,7 @@ class FmuError(RuntimeError):
         where = f" at t = {time:.6g} s" if time is not None else ""
         names = f" ({', '.join(variables)})" if variables else ""
         detail = "".join(f"\n  {m}" for m in messages)
-        super().__init__(f"{fmu}: {call}{names}{where} returned {STATUS[status] if 0 <= status < 6 else status}"
+        super().__init__(f"{fmu}: {call}{names}{where} returned {status_name(status)}"
                          f"{detail}")
         self.fmu, self.call, self.status, self.time = fmu, call, status, time
         self.messages = list(messages)
@@ -76,23 +88,42 @@ class Slave:
         Instance name, used in messages (e.g. "plant").
     unzip_dir : str or Path, optional
         An already extracted copy, to avoid extracting the same FMU again.
+    model_description : fmpy.model_description.ModelDescription, optional
+        The FMU's model description, read already (the checker reads it without
+        validation, to run an FMU whose XML it reports); default: read from `path`.
+    journal : list, optional
+        A list, which several instances may share, to which each message is also
+        appended as ``(status, "[status] instance: text")`` in the order logged; the
+        instance is named as the FMU names itself.
+    count_memory : bool, default False
+        Count the FMU's calls of allocateMemory/freeMemory in `memory_calls` (through a
+        Python callback: slower, if an FMU allocates in its steps).
     """
 
-    def __init__(self, path, name: str, unzip_dir=None):
+    def __init__(self, path, name: str, unzip_dir=None, model_description=None,
+                 journal: list | None = None, count_memory: bool = False):
         self.path, self.name = Path(path), name
-        self.md = read_model_description(str(path))
+        self.md = model_description if model_description is not None else read_model_description(str(path))
         self._own_dir = not unzip_dir         # an extraction of our own is removed by close()
         self.unzip_dir = str(unzip_dir) if unzip_dir else extract(str(path))
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
+        self.journal = journal
+        self._memory = [0]          # a list, not self: the callbacks must not keep self alive
+        self.fatal = False          # an fmi2Fatal was returned: nothing may be called any more
         self.time = None
         key = next(_KEYS)
         _INSTANCES[key] = self
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = _LOGGER
         self._callbacks.componentEnvironment = key
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        if count_memory:
+            self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(
+                partial(_counted, self._memory, calloc))
+            self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(partial(_counted, self._memory, free))
+        else:
+            self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
             from fmpy.logging import addLoggerProxy   # formats the variadic message
             addLoggerProxy(ctypes.byref(self._callbacks))
@@ -103,10 +134,18 @@ class Slave:
         self.instantiated = False
         self._reported = 0         # messages up to this index are attached to an error already
 
-    def _log(self, status: int, message: bytes) -> None:
-        text = f"[{STATUS[status] if 0 <= status < 6 else status}] {message.decode(errors='replace')}"
-        self.messages.append(text)
-        (log.warning if status > 0 else log.debug)("%s: %s", self.name, text)
+    @property
+    def memory_calls(self) -> int:
+        """The FMU's calls of allocateMemory and freeMemory (with ``count_memory`` only)."""
+        return self._memory[0]
+
+    def _log(self, status: int, message: bytes, instance: bytes | None = None) -> None:
+        label, text = status_name(status), message.decode(errors="replace")
+        self.messages.append(f"[{label}] {text}")
+        if self.journal is not None:
+            who = instance.decode(errors="replace") if instance else "?"
+            self.journal.append((status, f"[{label}] {who}: {text}"))
+        (log.warning if status > 0 else log.debug)("%s: %s", self.name, self.messages[-1])
 
     def vr(self, *names: str) -> list[int]:
         """Value references of the named variables (KeyError lists the known names)."""
@@ -157,17 +196,34 @@ class Slave:
         try:
             return function(*args)
         except FMICallException as e:
+            self.fatal = self.fatal or e.status == 4
             raise self._error(call, e.status, self.time, variables) from None
+
+    def try_call(self, method: str, *args):
+        """``(status, result)`` of fmpy's ``FMU2Slave`` method `method` (e.g. "doStep"):
+        the status instead of `FmuError`, for a checker; result is None unless fmi2OK.
+        An fmi2Fatal sets `fatal`."""
+        try:
+            return 0, getattr(self.fmu, method)(*args)
+        except FMICallException as e:
+            self.fatal = self.fatal or e.status == 4
+            return e.status, None
 
     # Life cycle -----------------------------------------------------------------
     def instantiate(self, start_time: float = 0.0, stop_time: float | None = None) -> None:
-        try:
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
-        except Exception:
-            raise FmuError(self.name, "fmi2Instantiate", 3, None, (), self.messages) from None
-        self.instantiated = True
+        if not self.try_instantiate():
+            raise FmuError(self.name, "fmi2Instantiate", 3, None, (), self.messages)
         self.time = start_time
         self._call("fmi2SetupExperiment", self.fmu.setupExperiment, None, start_time, stop_time)
+
+    def try_instantiate(self) -> bool:
+        """fmi2Instantiate (logging on) and nothing else; False if it returned NULL."""
+        try:
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        except Exception:              # fmpy raises a bare Exception when the component is NULL
+            return False
+        self.instantiated = True
+        return True
 
     def enter_initialization(self) -> None:
         self._call("fmi2EnterInitializationMode", self.fmu.enterInitializationMode)
@@ -209,6 +265,25 @@ class Slave:
         self.time = time
         self._call("fmi2DoStep", self.fmu.doStep, time, step)
 
+    def release(self) -> int | None:
+        """fmi2Terminate and fmi2FreeInstance, the library staying loaded (unlike `close`).
+
+        Returns
+        -------
+        int or None
+            The status of fmi2Terminate; None if nothing was called: not instantiated, or
+            after fmi2Fatal, when pythonfmu 0.7 has released its objects already (a second
+            release is a double free), so the instance is given up.
+        """
+        if not self.instantiated:
+            return None
+        self.instantiated = False
+        if self.fatal:
+            return None
+        status, _ = self.try_call("terminate")
+        self.fmu.fmi2FreeInstance(self.fmu.component)
+        return status
+
     def close(self) -> None:
         """Terminate (if instantiated), free the instance and unload the library; safe to
         call after any error, and more than once."""
@@ -217,7 +292,7 @@ class Slave:
             try:
                 self.fmu.terminate()
             except FMICallException as e:
-                log.warning("%s: fmi2Terminate returned %s", self.name, STATUS[e.status])
+                log.warning("%s: fmi2Terminate returned %s", self.name, status_name(e.status))
             self.fmu.freeInstance()          # also unloads the library
         elif self.fmu is not None:
             self.fmu.freeLibrary()
@@ -232,3 +307,9 @@ class Slave:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def _counted(counter: list, function, *args):
+    """`function(*args)`, counted in ``counter[0]`` (`Slave`'s ``count_memory``)."""
+    counter[0] += 1
+    return function(*args)
