@@ -1,6 +1,7 @@
 """Build the project's FMUs with pythonfmu: ``python build_fmu.py [--out DIR]``.
 
-Each FMU carries the model package ``semiactive`` in its resources, so it runs in any
+Each FMU carries in its resources the modules of the model package ``semiactive`` that its
+slave imports (`local_modules`; not the build-time ``synthesis``), so it runs in any
 host whose Python has numpy and scipy (docs/fmus.md). HinfController.fmu also carries
 its H-infinity designs as data (``resources/controllers/*.npz``), synthesised here and
 cached by their inputs (``--cache``), so the FMU needs neither slycot nor control.
@@ -14,11 +15,15 @@ On Linux every FMU's binary is then replaced by the project's loader
 (`install_loader`, fmu_src/native/pythonfmu_loader.c, compiled with gcc): the FMU loads and
 exits cleanly in any FMI host, with no LD_PRELOAD or PYTHONHOME, bound to the Python
 environment that built it (docs/interoperability.md, "Running from C/C++ hosts").
+`build_fmu` does both for one slave script; the studies' controller FMUs and the
+benchmark's FmiFloor.fmu are built with it too.
 """
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib.util
+import json
 import logging
 import os
 import shutil
@@ -32,7 +37,6 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 SOURCES = HERE / "fmu_src"
-PACKAGE = SOURCES / "semiactive"
 #: FMU name -> slave script; the script's class has the FMU's name.
 FMUS = {"VehiclePlant": "VehiclePlant.py", "Road": "Road.py", "HinfController": "HinfController.py"}
 #: Capability flags that differ from pythonfmu's defaults: the controller's designs are
@@ -42,6 +46,12 @@ _STATE = {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}
 OPTIONS = {"VehiclePlant": _STATE, "Road": _STATE,
            "HinfController": {"canHandleVariableCommunicationStepSize": False, **_STATE}}
 DEFAULT_CACHE = HERE / "build" / "cache"
+#: The H-infinity designs the controller FMU ships, kept in the repository so that a
+#: default install builds the FMUs without python-control and slycot; made by
+#: ``python build_fmu.py --update-designs`` ([synthesis] extra), ``designs.json`` holding
+#: the synthesis key (`semiactive.synthesis.design_key`) each was made for
+#: (tests/test_controller.py checks they are this code's).
+DESIGNS_DIR = SOURCES / "designs"
 #: The forwarder every Linux FMU ships as its binary (`install_loader`).
 LOADER_SOURCE = SOURCES / "native" / "pythonfmu_loader.c"
 #: pythonfmu's own binary, renamed next to the loader: binaries/linux64/<MODEL>.pythonfmu.so
@@ -50,45 +60,200 @@ REAL_SUFFIX = ".pythonfmu.so"
 log = logging.getLogger("build_fmu")
 
 
-def _package_copy(dest: Path) -> Path:
-    """The model package without caches, to ship inside an FMU."""
-    target = dest / PACKAGE.name
-    shutil.copytree(PACKAGE, target, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-    return target
+def local_modules(script: Path, root: Path = SOURCES) -> list[Path]:
+    """The files under ``root`` that ``script`` imports, transitively: what its FMU must ship.
+
+    Read from the import statements (`ast`), every one of them, inside functions too, so
+    a lazy import is shipped as well; ``from package import name`` counts ``name`` when
+    it is a module of the package, and a package's ``__init__.py`` comes with any of its
+    modules. Modules outside ``root`` (pythonfmu, numpy, ...) are not listed: pythonfmu
+    embeds itself in the FMU, the rest come from the host's Python.
+
+    Returns
+    -------
+    list of Path
+        Resolved and sorted, without ``script`` itself.
+    """
+    root, script = Path(root).resolve(), Path(script).resolve()
+    found, todo = set(), [script]
+    while todo:
+        path = todo.pop()
+        # The importer's package, for its relative imports (root/a/b.py and root/a/__init__.py: a).
+        package = path.relative_to(root).parts[:-1] if path.is_relative_to(root) else ()
+        for node in ast.walk(ast.parse(path.read_bytes(), filename=str(path))):
+            if isinstance(node, ast.Import):
+                names = [alias.name.split(".") for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = [*(package[:len(package) + 1 - node.level] if node.level else ()),
+                        *(node.module.split(".") if node.module else ())]
+                names = [base, *([*base, alias.name] for alias in node.names)]
+            else:
+                continue
+            for parts in names:
+                for i in range(1, len(parts) + 1):      # a package's __init__ runs before its modules
+                    target = _module_file(root, parts[:i])
+                    if target is not None and target != script and target not in found:
+                        found.add(target)
+                        todo.append(target)
+    return sorted(found)
 
 
-def _controller_designs(dest: Path, cache: Path) -> Path:
-    """The H-infinity designs the controller FMU carries, as ``dest/controllers/*.npz``."""
-    from semiactive import synthesis      # build time only: needs control and slycot
+def _module_file(root: Path, parts) -> Path | None:
+    """The file of the module named by ``parts`` (its dotted name, split) under ``root``, or None."""
+    if not parts:
+        return None
+    base = root.joinpath(*parts)
+    for candidate in (base / "__init__.py", base.with_name(base.name + ".py")):   # Python's order
+        if candidate.is_file():
+            return candidate
+    return None
 
+
+def _stage_modules(script: Path, dest: Path) -> list[Path]:
+    """Copy `local_modules` of ``script`` into ``dest`` as they lie under `SOURCES`; returns
+    the top-level files and folders made there, project files for pythonfmu's builder."""
+    tops = set()
+    for path in local_modules(script):
+        relative = path.relative_to(SOURCES.resolve())
+        (dest / relative).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(path, dest / relative)
+        tops.add(dest / relative.parts[0])
+    return sorted(tops)
+
+
+def _controller_designs(dest: Path, cache: Path, synthesize: bool = False) -> Path:
+    """The H-infinity designs the controller FMU carries, as ``dest/controllers/*.npz``:
+    the shipped ones (`DESIGNS_DIR`), or with ``synthesize`` those of a synthesis now
+    (through the cache ``cache``; needs the [synthesis] extra)."""
     from HinfController import CONTROLLER_DIR, DESIGNS
     folder = dest / CONTROLLER_DIR
     folder.mkdir()
-    for design in DESIGNS:
-        if design != "passive":
+    for design in DESIGNS[1:]:                 # the H-infinity ones: passive needs no data
+        if synthesize:
+            from semiactive import synthesis   # build time only: needs control and slycot
             synthesis.cached_design(design, cache).save(folder / f"{design}.npz")
-            log.info("design %s ready", design)
+        else:
+            shutil.copyfile(DESIGNS_DIR / f"{design}.npz", folder / f"{design}.npz")
+        log.info("design %s ready", design)
     return folder
 
 
-def build(out: Path, names=tuple(FMUS), cache: Path = DEFAULT_CACHE) -> list[Path]:
-    """Build the named FMUs into ``out``; returns their paths. Once all of them are in
-    ``out``, also writes the system structure files there (`_write_structures`)."""
-    from pythonfmu import FmuBuilder      # here: install_loader must not need pythonfmu
+def update_designs(cache: Path = DEFAULT_CACHE) -> dict[str, str]:
+    """Synthesise the H-infinity designs with this code and ship them: `DESIGNS_DIR`/*.npz
+    and ``designs.json`` (each design's `semiactive.synthesis.design_key`); returns the keys.
+    Needs the [synthesis] extra."""
+    from semiactive import synthesis
+    from HinfController import DESIGNS
 
+    from semiactive.controller import DiscreteController
+
+    keys = {}
+    for design in DESIGNS[1:]:
+        fresh, path = synthesis.cached_design(design, cache), DESIGNS_DIR / f"{design}.npz"
+        if not (path.is_file() and DiscreteController.load(path).same_as(fresh)):   # no churn in git
+            fresh.save(path)
+        keys[design] = synthesis.design_key(synthesis.design_inputs(design))
+    (DESIGNS_DIR / "designs.json").write_text(json.dumps(keys, indent=1, sort_keys=True) + "\n")
+    return keys
+
+
+def _builder_here(script: Path) -> bool:
+    """Whether pythonfmu's builder can run in this process for ``script``.
+
+    Not in a process that has loaded a pythonfmu FMU (a Dask worker, the benchmark): there
+    ``import pythonfmu`` may yield the copy embedded in that FMU's resources, which has no
+    binaries to package, and the slave script or the model package may be that FMU's
+    copies, which the builder would describe instead of the sources.
+    """
+    try:
+        spec = importlib.util.find_spec("pythonfmu")
+    except ValueError:                    # in sys.modules without a spec: not an installed one
+        return False
+    if spec is None or spec.origin is None or not (Path(spec.origin).parent / "resources" / "binaries").is_dir():
+        return False
+    sources = SOURCES.resolve()
+    local = {script.stem} | {p.relative_to(sources).parts[0].removesuffix(".py") for p in local_modules(script)}
+    for name, module in list(sys.modules.items()):
+        if name.split(".")[0] in local:
+            file = getattr(module, "__file__", None)
+            if file is None or not Path(file).resolve().is_relative_to(sources):
+                return False
+    return True
+
+
+#: pythonfmu's builder in a fresh interpreter (`build_fmu`): the same call as in-process.
+_BUILD_CHILD = ("import json, sys\n"
+                "from pythonfmu import FmuBuilder\n"
+                "a = json.loads(sys.argv[1])\n"
+                "FmuBuilder.build_FMU(a['script'], dest=a['dest'], project_files=a['files'], **a['options'])\n")
+
+
+def build_fmu(script, dest, project_files=(), options=None) -> Path:
+    """Build the FMU of a pythonfmu slave script into the file ``dest``; returns ``dest``.
+
+    The one builder of the project's FMUs (`build`, the K_w2 study's controller FMUs, the
+    benchmark's FmiFloor.fmu). The FMU's resources get the slave script, pythonfmu, the
+    modules of `SOURCES` the script imports (`local_modules`, so no build-time module
+    such as ``semiactive.synthesis``) and ``project_files``. pythonfmu's builder runs in
+    this process if it can (`_builder_here`), else in a fresh interpreter (this one's
+    ``sys.executable``); then the Linux binary becomes the project's loader
+    (`install_loader`). Written atomically: ``dest`` is the old file or the new one.
+
+    Parameters
+    ----------
+    script : path-like
+        The slave script (its class has the FMU's name).
+    dest : path-like
+        The FMU file to write (``*.fmu``); its folder is created if missing.
+    project_files : iterable of path-like
+        More files and folders for the FMU's resources.
+    options : mapping, optional
+        Capability flags of pythonfmu's builder (``canHandleVariableCommunicationStepSize``
+        ...), e.g. ``OPTIONS[name]``.
+
+    Raises
+    ------
+    RuntimeError
+        If the build in a fresh interpreter fails (with its output), or `install_loader` does.
+    """
+    script, dest = Path(script).resolve(), Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f".{dest.stem}_", dir=dest.parent) as tmp:
+        tmp = Path(tmp)
+        (tmp / "files").mkdir()
+        files = [*_stage_modules(script, tmp / "files"), *map(Path, project_files)]
+        staged = tmp / dest.name
+        if _builder_here(script):
+            from pythonfmu import FmuBuilder      # here: install_loader must not need pythonfmu
+
+            FmuBuilder.build_FMU(script, dest=staged, project_files=files, **(options or {}))
+        else:
+            args = {"script": str(script), "dest": str(staged), "files": [str(f) for f in files],
+                    "options": dict(options or {})}
+            done = subprocess.run([sys.executable, "-c", _BUILD_CHILD, json.dumps(args)], cwd=tmp,
+                                  capture_output=True, text=True)
+            if done.returncode:
+                raise RuntimeError(f"pythonfmu build of {script.name} failed:\n{done.stdout}{done.stderr}")
+        install_loader(staged)
+        os.replace(staged, dest)
+    log.info("built %s", dest)
+    return dest
+
+
+def build(out: Path, names=tuple(FMUS), cache: Path = DEFAULT_CACHE, synthesize: bool = False) -> list[Path]:
+    """Build the named FMUs into ``out`` (`build_fmu`); returns their paths. The controller
+    carries the shipped designs, or with ``synthesize`` a synthesis's now (`_controller_designs`).
+    Once all of them are in ``out``, also writes the system structure files there
+    (`_write_structures`)."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if str(SOURCES) not in sys.path:
         sys.path.insert(0, str(SOURCES))
     built = []
     with tempfile.TemporaryDirectory(prefix="semiactive_fmu_") as tmp:
-        package = _package_copy(Path(tmp))
         for name in names:
-            extra = [_controller_designs(Path(tmp), Path(cache))] if name == "HinfController" else []
-            path = FmuBuilder.build_FMU(SOURCES / FMUS[name], dest=out / f"{name}.fmu",
-                                        project_files=[package, *extra], **OPTIONS.get(name, {}))
-            install_loader(Path(path))
-            log.info("built %s", path)
-            built.append(Path(path))
+            extra = [_controller_designs(Path(tmp), Path(cache), synthesize)] if name == "HinfController" else []
+            built.append(build_fmu(SOURCES / FMUS[name], out / f"{name}.fmu", extra, OPTIONS.get(name, {})))
     if all((out / f"{name}.fmu").is_file() for name in FMUS):
         _write_structures(out)
     return built
@@ -175,25 +340,30 @@ def install_loader(fmu_path: Path, python: str | None = None) -> bool:
         if done.returncode:
             raise RuntimeError(f"install_loader: compiling {LOADER_SOURCE.name} failed:\n"
                                f"{' '.join(command)}\n{done.stdout}{done.stderr}")
-        replaced = {binary: loader.read_bytes(), real: pythonfmu_binary}
-        staged = fmu_path.with_name(f".{fmu_path.name}.loader.tmp")
-        try:
-            with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
-                for name, (info, data) in entries.items():
-                    if name not in replaced:
-                        z.writestr(info, data)
-                for name, data in replaced.items():
-                    info = zipfile.ZipInfo(name, date_time=entries[binary][0].date_time
-                                           if binary in entries else (1980, 1, 1, 0, 0, 0))
-                    info.compress_type = zipfile.ZIP_DEFLATED
-                    info.external_attr = 0o755 << 16
-                    z.writestr(info, data)
-            os.replace(staged, fmu_path)
-        finally:
-            staged.unlink(missing_ok=True)
+        date_time = entries[binary][0].date_time if binary in entries else (1980, 1, 1, 0, 0, 0)
+        _rewrite(fmu_path, entries, {binary: loader.read_bytes(), real: pythonfmu_binary}, date_time)
     log.info("%s: loader installed (%s, %s)", fmu_path.name, config["LOADER_LIBPYTHON"],
              config["LOADER_PYTHON"])
     return True
+
+
+def _rewrite(fmu_path: Path, entries: dict, replaced: dict, date_time) -> None:
+    """Write the FMU ``fmu_path`` again, atomically: its ``entries`` (name -> (ZipInfo, data))
+    but those in ``replaced`` (name -> data), which become executables of ``date_time``."""
+    staged = fmu_path.with_name(f".{fmu_path.name}.loader.tmp")
+    try:
+        with zipfile.ZipFile(staged, "w", zipfile.ZIP_DEFLATED) as z:
+            for name, (info, data) in entries.items():
+                if name not in replaced:
+                    z.writestr(info, data)
+            for name, data in replaced.items():
+                info = zipfile.ZipInfo(name, date_time=date_time)
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o755 << 16
+                z.writestr(info, data)
+        os.replace(staged, fmu_path)
+    finally:
+        staged.unlink(missing_ok=True)
 
 
 def _write_structures(out: Path) -> None:
@@ -213,6 +383,11 @@ def main(argv=None) -> int:
                         help="output directory (default: build/fmus)")
     parser.add_argument("--cache", type=Path, default=DEFAULT_CACHE,
                         help="cache of synthesised controllers (default: build/cache)")
+    parser.add_argument("--synthesize", action="store_true",
+                        help="synthesise the H-infinity designs now instead of shipping fmu_src/designs "
+                             "(needs the [synthesis] extra: control, slycot)")
+    parser.add_argument("--update-designs", action="store_true",
+                        help="synthesise the designs and write them to fmu_src/designs (then build)")
     parser.add_argument("names", nargs="*", metavar="NAME",
                         help=f"FMUs to build, of {', '.join(FMUS)} (default: all)")
     args = parser.parse_args(argv)
@@ -220,7 +395,10 @@ def main(argv=None) -> int:
     if unknown:
         parser.error(f"unknown FMU {', '.join(sorted(unknown))}; known: {', '.join(FMUS)}")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    for path in build(args.out, tuple(args.names) or tuple(FMUS), args.cache):
+    if args.update_designs:
+        for design, key in update_designs(args.cache).items():
+            print(f"{DESIGNS_DIR / design}.npz: key {key[:20]}")
+    for path in build(args.out, tuple(args.names) or tuple(FMUS), args.cache, args.synthesize):
         print(path)
     return 0
 

@@ -9,14 +9,13 @@ machine, so both are reported. docs/performance.md records the figures.
 The FMI floor: the FMI calls of one co-simulated step, as the run made them (for this
 scenario three fmi2DoStep, fmi2GetReal of 4, 23 and 4 values, fmi2SetReal of 8 values
 twice), made the master's way (`Slave.bound_call`) on an FMU that does nothing
-(``harness/floor/FmiFloor.py``, built with pythonfmu for the run): what a co-simulated
-step costs before any model code runs.
+(``fmu_src/FmiFloor.py``, built for the run as the project's FMUs are, by
+build_fmu.build_fmu): what a co-simulated step costs before any model code runs.
 """
 from __future__ import annotations
 
 import ctypes
 import statistics
-import subprocess
 import sys
 import tempfile
 import time as clock
@@ -24,27 +23,23 @@ from pathlib import Path
 
 from harness import runner
 from harness.compare import available_designs
-from harness.paths import ROOT, SCENARIOS_DIR
+from harness.paths import FMU_SOURCES, ROOT, SCENARIOS_DIR
 from harness.engine.fmu import Slave
 from harness.definition.scenario import Scenario
 
-FLOOR_SOURCE = Path(__file__).resolve().parent / "floor" / "FmiFloor.py"
+FLOOR_SOURCE = FMU_SOURCES / "FmiFloor.py"
 
 
 def fmi_floor(calls, repeat: int = 5, steps: int = 20000) -> float:
     """s per step of ``calls`` ((name, number of values), a run's ``info["fmi_calls"]``) on
     the do-nothing FMU; median of ``repeat``."""
     with tempfile.TemporaryDirectory(prefix="fmi_floor_") as tmp:
-        # Built in a child process: an FMU loaded here may shadow this process's pythonfmu.
-        subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(FLOOR_SOURCE), "-d", tmp],
-                       check=True, capture_output=True)
-        # The loader every FMU of the project ships (build_fmu.install_loader): the floor
-        # then includes its forwarding, as the co-simulation's FMUs do.
-        root = str(ROOT)
-        if root not in sys.path:
-            sys.path.insert(0, root)
-        from build_fmu import install_loader
-        install_loader(Path(tmp) / "FmiFloor.fmu")
+        # Built as every FMU of the project, its loader included (build_fmu.build_fmu): the
+        # floor then includes the loader's forwarding, as the co-simulation's FMUs do.
+        if str(ROOT) not in sys.path:
+            sys.path.insert(0, str(ROOT))
+        from build_fmu import build_fmu
+        build_fmu(FLOOR_SOURCE, Path(tmp) / "FmiFloor.fmu")
         with Slave(Path(tmp) / "FmiFloor.fmu", "floor") as slave:
             slave.instantiate()
             slave.enter_initialization()

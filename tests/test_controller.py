@@ -211,3 +211,22 @@ def test_claim_lateral_on_antiphase_road(claim_table, seed):
     susp = claim_table[("hinf_susp", "antiphase", seed)]
     assert susp / claim_table[("passive", "antiphase", seed)] <= 0.90
     assert susp / claim_table[("hinf_nosusp", "antiphase", seed)] <= 0.95
+
+
+@pytest.mark.parametrize("design", DESIGNS)
+def test_the_shipped_designs_are_this_codes_synthesis(controllers, design):
+    """fmu_src/designs (what a default install's FMUs carry, build_fmu.py) holds the designs
+    this code synthesises: made for its synthesis key, and the same matrices and levels.
+    Exactly the same doubles on the machine that made them; to 1e-9 relative here, as
+    another BLAS may round the Riccati solutions differently in the last digits."""
+    import json
+    from pathlib import Path
+
+    designs = Path(__file__).resolve().parents[1] / "fmu_src" / "designs"
+    keys = json.loads((designs / "designs.json").read_text())
+    assert keys[design] == synthesis.design_key(synthesis.design_inputs(design)), \
+        "the shipped design is stale: python build_fmu.py --update-designs"
+    shipped, fresh = DiscreteController.load(designs / f"{design}.npz"), controllers[design]
+    assert shipped.gamma == pytest.approx(fresh.gamma, rel=1e-9)
+    for name in ("A", "B", "C", "D"):
+        np.testing.assert_allclose(getattr(shipped, name), getattr(fresh, name), rtol=1e-9, atol=1e-12)

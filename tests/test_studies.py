@@ -1,12 +1,14 @@
 """Studies on Dask: each study in --quick mode, resume after a kill (and past a damaged
-record), failure isolation (NaN results included), and a study on a real scheduler with
-two workers started here."""
+record), failure isolation (NaN results included), a study on a real scheduler with
+two workers started here, lean co-simulation workers, and the throughput command."""
+import argparse
 import json
 import math
 import os
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 from pathlib import Path
 
@@ -17,8 +19,8 @@ from distributed import Client
 from harness import studies
 from harness.engine.results import NonFiniteError, Result
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore
-from harness.studies import (Comparison, Damping, FrequencyResponse, Kw2, antiphase_response, cosim_spec,
-                             dask_client, execute, main, run_one, run_study, scenario_data)
+from harness.studies import (Comparison, Damping, FrequencyResponse, Kw2, add_arguments, antiphase_response,
+                             cosim_spec, dask_client, execute, main, run_one, run_study, scenario_data)
 from semiactive.parameters import PlantParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -223,3 +225,30 @@ def test_a_study_on_a_real_scheduler_with_two_workers(tmp_path, fmu_dir):
         for p in processes:
             p.wait(timeout=30)
     assert all(p.returncode is not None for p in processes)
+
+
+def test_a_cosimulation_task_imports_neither_control_nor_slycot(tmp_path, fmu_dir):
+    """A worker that only co-simulates stays lean: the task run as a Dask worker runs it
+    (the package imported, `attempt` of `cosim_run`), in a fresh interpreter."""
+    probe = textwrap.dedent("""
+        import json, sys
+        from harness.studies import attempt, cosim_run, cosim_spec, scenario_data
+        record = attempt(cosim_run, cosim_spec(scenario_data("antiphase", 2.0)), sys.argv[1], sys.argv[2], None)
+        print(json.dumps({"status": record["status"], "error": record.get("error"),
+                          "heavy": sorted(m for m in sys.modules if m.split(".")[0] in ("control", "slycot")),
+                          "synthesis": "semiactive.synthesis" in sys.modules}))
+    """)
+    done = subprocess.run([sys.executable, "-c", probe, str(fmu_dir), str(tmp_path)], cwd=ROOT, env=ENV,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads(done.stdout.strip().splitlines()[-1]) == {"status": OK, "error": None, "heavy": [],
+                                                                 "synthesis": False}
+
+
+def test_the_study_benchmark_is_throughput_not_bench(tmp_path):
+    """``python -m harness bench`` is the co-simulation benchmark; the studies' is ``throughput``."""
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    assert parser.parse_args(["throughput", "--out", str(tmp_path), "--runs", "4"]).name == "throughput"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["bench", "--out", str(tmp_path)])

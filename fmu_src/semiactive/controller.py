@@ -94,6 +94,11 @@ class DiscreteController:
         with open(Path(path), "wb") as fh:
             np.savez(fh, **data)
 
+    def same_as(self, other: "DiscreteController") -> bool:
+        """Every field equal, the matrices element for element (bit for bit)."""
+        return all(np.array_equal(getattr(self, f.name), getattr(other, f.name)) if f.name in _MATRICES
+                   else getattr(self, f.name) == getattr(other, f.name) for f in fields(self))
+
     @classmethod
     def load(cls, path) -> "DiscreteController":
         """Read a controller written by :meth:`save`."""

@@ -37,7 +37,7 @@ from slycot import sb10ad
 from slycot.exceptions import SlycotError
 
 from .domain import DEFAULT_SPEED, STEP
-from . import closed_loop, controller, iso2631, parameters, plant, road, vehicle
+from . import closed_loop, controller, domain, iso2631, parameters, plant, road, vehicle
 from .controller import DiscreteController
 from .parameters import PlantParams
 from .plant import damper_rate
@@ -478,25 +478,57 @@ def closed_loop_poles(controller: DiscreteController, p: PlantParams,
     return np.linalg.eigvals(np.block([[Ap + Bp @ Dk @ Cp, Bp @ Ck], [Bk @ Cp, Ak]]))
 
 
-#: Modules whose source enters the cache key: a change of the equations invalidates it.
-_KEYED_MODULES = (closed_loop, controller, iso2631, parameters, plant, road, vehicle)
+#: The model modules a design depends on besides this one (the design model, the road
+#: PSD, the ISO weights, the controller it returns, the loop `closed_loop_poles` mirrors):
+#: their source enters `design_inputs`, so a change of the equations redoes the design.
+_KEYED_MODULES = (closed_loop, controller, domain, iso2631, parameters, plant, road, vehicle)
 
 
-def _cache_key(design: str, K_w2: float, V: float, dt: float) -> str:
-    sources = {m.__name__: inspect.getsource(m) for m in _KEYED_MODULES}
-    sources[__name__] = inspect.getsource(sys.modules[__name__])
-    content = {"design": design, "K_w2": K_w2, "V": V, "dt": dt,
-               "plant": design_params(design, V).flat(), "shapes": asdict(SHAPES),
-               "sources": sources}
-    return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
+def design_inputs(design: str, K_w2: float | None = None, V: float = DEFAULT_SPEED,
+                  dt: float = STEP) -> dict:
+    """Everything a synthesised design depends on, as JSON data: the one synthesis cache key.
+
+    `cached_design` (build_fmu.py's cache) names its files by the hash of it, and a
+    synthesis run of the K_w2 study (``harness.studies.runs.synthesis_spec``) is it, so
+    both redo a design exactly when one of these changes: the arguments, the design
+    model's parameters, the weight shapes, or ``source``, the SHA-256 of the source text
+    of this module and of `_KEYED_MODULES` (the synthesis's constants and the design
+    model are code).
+
+    Parameters
+    ----------
+    design, K_w2, V, dt
+        As for :func:`synthesize`.
+
+    Returns
+    -------
+    dict
+        ``design``, ``K_w2`` (the design's own if None), ``V``, ``dt``, ``plant`` (the
+        design model's flat parameters), ``shapes`` (``SHAPES``) and ``source``.
+
+    Raises
+    ------
+    ValueError
+        If ``design`` is unknown.
+    """
+    K_w2 = _design(design).K_w2 if K_w2 is None else float(K_w2)
+    sources = {m.__name__: inspect.getsource(m) for m in (*_KEYED_MODULES, sys.modules[__name__])}
+    source = hashlib.sha256(json.dumps(sources, sort_keys=True).encode()).hexdigest()
+    return {"design": design, "K_w2": K_w2, "V": float(V), "dt": float(dt),
+            "plant": design_params(design, V).flat(), "shapes": asdict(SHAPES), "source": source}
+
+
+def design_key(inputs: dict) -> str:
+    """SHA-256 (hex) of `design_inputs` as canonical JSON (sorted keys, no spaces)."""
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True, separators=(",", ":"),
+                                     allow_nan=False).encode()).hexdigest()
 
 
 def cached_design(design: str, cache_dir, K_w2: float | None = None, V: float = DEFAULT_SPEED,
                   dt: float = STEP) -> DiscreteController:
     """``synthesize`` through a cache of ``.npz`` files in ``cache_dir``.
 
-    The key hashes every input: design, K_w2, V, dt, the design model's parameters, the
-    weight shapes and the source text of this module and of the model modules.
+    A file is named by the design and the `design_key` of its `design_inputs`.
 
     Parameters
     ----------
@@ -509,9 +541,10 @@ def cached_design(design: str, cache_dir, K_w2: float | None = None, V: float = 
     -------
     DiscreteController
     """
-    K_w2 = _design(design).K_w2 if K_w2 is None else float(K_w2)
+    inputs = design_inputs(design, K_w2, V, dt)
+    K_w2 = inputs["K_w2"]
     cache_dir = Path(cache_dir)
-    path = cache_dir / f"{design}-{_cache_key(design, K_w2, V, dt)[:20]}.npz"
+    path = cache_dir / f"{design}-{design_key(inputs)[:20]}.npz"
     if path.exists():
         return DiscreteController.load(path)
     result = synthesize(design, K_w2, V, dt)

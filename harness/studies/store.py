@@ -16,23 +16,20 @@ whose error says which values (`RunStore.put`).
 A key covers a run's parameters: where the FMUs sit is not part of a spec (the same
 study may run from another build directory or host; the record names the directory it
 ran with), nor is the code inside them. After a change of the model, start the study
-in a fresh directory (a synthesis spec holds the hash of the model package's source, so
-syntheses are redone by themselves). Two processes writing the same
+in a fresh directory (a synthesis spec holds the hash of the synthesis's and the model
+modules' source, `semiactive.synthesis.design_inputs`, so syntheses are redone by themselves). Two processes writing the same
 directory do not corrupt it (each file is replaced whole), they only duplicate work.
 """
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import json
 import logging
-import math
 import os
-import tempfile
 from datetime import datetime, timezone
 from pathlib import Path
 
-from harness.engine.files import finite_or_none, non_finite, write_atomic, write_json
+from harness.engine.files import non_finite, write_atomic
 
 log = logging.getLogger(__name__)
 

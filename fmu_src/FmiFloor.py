@@ -1,8 +1,8 @@
 """FmiFloor.fmu: a pythonfmu slave that does nothing, to time the FMI calls themselves.
 
-``python -m harness bench`` builds it and makes the FMI calls of one co-simulated step
-on it (docs/performance.md): what a step costs before any model code runs. Its
-get/set are as lean as the project's slaves' (`semiactive.fmi.VariableTable`).
+``python -m harness bench`` builds it (build_fmu.build_fmu) and makes the FMI calls of
+one co-simulated step on it (docs/performance.md): what a step costs before any model
+code runs. Its get/set are as lean as the project's slaves' (`semiactive.fmi.VariableTable`).
 """
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 

@@ -1,0 +1,102 @@
+"""The paper's studies on Dask, resumable, and the throughput of study runs.
+
+Four studies (docs/results.md has their results next to the paper's statements):
+``frequency-response`` (Figs. 3 and 11, the linear model's antiphase response, exact
+delay and Pade), ``damping`` (Fig. 8, the passive grid C_f x C_r), ``kw2`` (Fig. 14,
+the weight gain K_w2 swept for both designs, each synthesised and co-simulated) and
+``comparison`` (Figs. 16-18, passive and both H-infinity designs on both roads).
+``throughput`` measures the runs per second of study runs on 1 and 2 workers
+(docs/performance.md); ``python -m harness bench`` is the other benchmark, co-simulation
+against the monolithic reference. `add_arguments` and `run` are the command line of
+``python -m harness study`` and of ``python -m harness.studies`` (`main`).
+
+Command line::
+
+    python -m harness.studies damping --out out/damping            # local cluster, one worker per core
+    python -m harness.studies kw2 --out out/kw2 --quick --workers 2
+    python -m harness.studies damping --out out/damping --scheduler tcp://10.0.0.5:8786
+    python -m harness.studies throughput --out out/throughput --doc docs/performance.md
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+from pathlib import Path
+
+from harness.paths import DEFAULT_FMUS
+from harness.studies.comparison import Comparison
+from harness.studies.damping import Damping
+from harness.studies.execute import dask_client
+from harness.studies.frequency_response import FrequencyResponse
+from harness.studies.kw2 import Kw2
+from harness.studies.study import run_study
+from harness.studies.throughput import throughput, throughput_markdown, update_section
+
+#: The studies by command-line name.
+STUDIES = {s.name: s for s in (FrequencyResponse, Damping, Kw2, Comparison)}
+#: The FMUs each command needs in --fmus (a study not named: road and plant).
+_NEEDED = {"frequency-response": (), "comparison": ("Road.fmu", "VehiclePlant.fmu", "HinfController.fmu")}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``python -m harness study`` (and ``python -m harness.studies``)."""
+    parser.add_argument("name", choices=[*STUDIES, "throughput"],
+                        help="study to run, or throughput: runs per second of study runs with 1 and 2 workers "
+                             "(not `python -m harness bench`)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR",
+                        help="study directory: study.json, summary.md, figures, runs/ (resumed if present)")
+    parser.add_argument("--quick", action="store_true", help="small version (tests): tiny grids, 4 s runs")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="use the Dask cluster at ADDRESS (tcp://HOST:PORT) instead of a local one")
+    parser.add_argument("--workers", type=int, metavar="N",
+                        help=f"worker processes of the local cluster (default: one per core, {os.cpu_count()})")
+    parser.add_argument("--fmus", type=Path, default=DEFAULT_FMUS, metavar="DIR",
+                        help="directory with the FMUs, as seen by the workers (default: build/fmus)")
+    parser.add_argument("--retry-failed", action="store_true",
+                        help="run again the runs stored as failed (default: keep their failure)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    options = parser.add_argument_group("throughput")
+    options.add_argument("--runs", type=int, default=24, help="runs per batch (default 24)")
+    options.add_argument("--repeats", type=int, default=3, help="batches per cluster size (default 3)")
+    options.add_argument("--duration", type=float, default=10.0, help="s per run (default 10)")
+    options.add_argument("--doc", type=Path, metavar="FILE",
+                         help='write the "Studies on Dask" section of FILE (e.g. docs/performance.md)')
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``args.name`` as parsed by `add_arguments`; returns the exit status."""
+    if args.scheduler and args.workers:
+        raise SystemExit("--workers is for the local cluster; a --scheduler cluster has its own workers")
+    missing = [n for n in _NEEDED.get(args.name, ("Road.fmu", "VehiclePlant.fmu")) if not (args.fmus / n).is_file()]
+    if missing and not args.scheduler:
+        raise SystemExit(f"{', '.join(missing)} not in {args.fmus}: build with `python build_fmu.py --out {args.fmus}`")
+    if args.name == "throughput":
+        text = throughput_markdown(throughput(args.fmus, args.out, runs=args.runs, repeats=args.repeats,
+                                              duration=args.duration, progress=not args.no_progress))
+        print(text)
+        if args.doc:
+            update_section(args.doc, text)
+        return 0
+    study = STUDIES[args.name]()
+    study = study.quick() if args.quick else study
+    if not study.runs():
+        doc = run_study(study, args.out, None, args.fmus, quick=args.quick)
+    else:
+        with dask_client(args.scheduler, args.workers) as client:
+            doc = run_study(study, args.out, client, args.fmus, quick=args.quick,
+                            retry_failed=args.retry_failed, progress=not args.no_progress)
+    print(f"{study.name}: {doc['runs']['ok']} ok, {doc['runs']['failed']} failed; {args.out / 'summary.md'}")
+    return 1 if doc["runs"]["failed"] else 0
+
+
+def main(argv=None) -> int:
+    """``python -m harness.studies``; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="python -m harness.studies", description=__doc__.split("\n\n")[0],
+                                     epilog="examples:" + __doc__.split("Command line::")[1],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    logging.getLogger("distributed").setLevel(logging.WARNING)
+    return run(args)
