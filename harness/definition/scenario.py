@@ -11,23 +11,19 @@ import copy
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 from semiactive.domain import DEFAULT_SPEED, DESIGNS, FADE_IN, STEP
 from semiactive.parameters import FLAT_FIELDS, PlantParams
 from semiactive.road import PHASES, ROAD_CLASSES
 
 from harness.definition.config import ConfigError, Table, read_toml
+from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, start_values
+from harness.definition.systems import available_systems, is_structure_file
 from harness.engine.master import Event
 from harness.engine.results import T_SKIP
-from harness.definition.systems import available_systems
 from harness.engine.system import System, split
 
-#: Controller designs (the controller FMU's parameter ``design``).
-#: Plant parameters a scenario may set: all of the plant's but V, which is ``speed``.
-PLANT_KEYS = tuple(name for name in FLAT_FIELDS if name != "V")
-#: Controller parameters a scenario may set; its damping range and passive damping are
-#: the plant's (``plant.C_f``, ...), so that both always agree.
-CONTROLLER_KEYS = ("v_eps",)
 #: Largest road seed: the Road FMU's ``seed`` is an fmi2Integer (32-bit signed), which
 #: would wrap a larger one, and the co-simulation and the monolithic reference would
 #: run different roads.
@@ -37,6 +33,33 @@ _TOP = ("description", "system", "design", "speed", "duration", "step", "road", 
 _ROAD = ("phase", "class", "seed", "fade_in")
 _RECORD = ("variables", "every")
 _EVENT = ("time", "variable", "value")
+
+
+#: The reader of system structure files: ``reader(path)`` gives the scenario data of the
+#: file (the keys of ``scenarios/*.toml``), see `read_structures_with`.
+_structure_reader: Callable[[str], dict] | None = None
+
+
+class StructureReaderMissing(LookupError):
+    """A scenario names a system structure file, and no reader is set (`read_structures_with`)."""
+
+
+def read_structures_with(reader: Callable[[str], dict]) -> None:
+    """Let scenarios name a system structure file as their ``system``: ``reader(path)``
+    gives the file's scenario data, the defaults of the scenario's other keys.
+
+    harness.structure sets its reader when it is imported: it builds on this layer
+    (scenarios, system files), which therefore may not import it (harness/__init__.py).
+    """
+    global _structure_reader
+    _structure_reader = reader
+
+
+def _structure_data(path: str) -> dict:
+    if _structure_reader is None:
+        raise StructureReaderMissing(f"{path}: reading a system structure file needs harness.structure; "
+                                     "import it first")
+    return _structure_reader(path)
 
 
 @dataclass(frozen=True)
@@ -89,9 +112,8 @@ class Scenario:
         top.only(_TOP)
         system = _system(top)
         if system not in available_systems():
-            from harness import structure
             others = {key: value for key, value in data.items() if key != "system"}
-            top = Table(source, _merge(structure.read(system).scenario_data(), others))
+            top = Table(source, _merge(_structure_data(system), others))
         road = top.table("road")
         road.only(_ROAD)
         plant = top.table("plant")
@@ -162,7 +184,8 @@ class Scenario:
         return PlantParams().with_values(V=self.speed, **self.plant)
 
     def parameters(self, system: System) -> dict[str, dict]:
-        """Start values by component of ``system`` ("road", "plant" and "controller").
+        """Start values by component of ``system`` ("road", "plant" and "controller"),
+        read from the one table of `harness.definition.mapping` (`BINDINGS`).
 
         The road's wheelbase is the plant's l_f + l_r, and the controller's damping range
         and passive damping are the plant's, so the components cannot disagree. Without
@@ -175,32 +198,20 @@ class Scenario:
             has a component other than these three.
         """
         p = self.plant_params()
-        d = p.damper
-        values = {
-            "road": {"V": self.speed, "road_class": self.road.road_class, "phase": self.road.phase,
-                     "seed": self.road.seed, "fade_in": self.road.fade_in,
-                     "wheelbase": p.vehicle.wheelbase},
-            "plant": {"V": self.speed, **self.plant},
-            "controller": {"design": self.design, "C_f": d.C_f, "C_r": d.C_r, "c_min": d.c_min,
-                           "c_max": d.c_max, **self.controller},
-        }
-        unknown = [name for name in system.names if name not in values]
+        values = start_values(self, p, system.names)
+        unknown = [name for name in system.names if name not in COMPONENTS]
         if unknown:
             raise ConfigError(self.source, "system", f"system {system.name!r} has components {unknown} "
-                              "a scenario has no parameters for", f"systems of {', '.join(values)}")
-        if "controller" not in system.names:
-            if self.design != "passive":
-                raise ConfigError(self.source, "design", f"{self.design!r} needs a controller, "
-                                  f"which system {system.name!r} does not have", "passive")
-            values["plant"].update(zip(("c_cmd1", "c_cmd2", "c_cmd3", "c_cmd4"), d.passive))
+                              "a scenario has no parameters for", f"systems of {', '.join(COMPONENTS)}")
+        if "controller" not in system.names and self.design != "passive":
+            raise ConfigError(self.source, "design", f"{self.design!r} needs a controller, "
+                              f"which system {system.name!r} does not have", "passive")
         return {name: values[name] for name in system.names}
 
 
 def _system(top: Table) -> str:
     """The ``system`` key: a shipped system's name, or the path of a system structure file
     (``.ssp`` or ``.xml``, relative to the working directory), which must exist."""
-    from harness.structure import is_structure_file
-
     value = top.data.get("system", Scenario.system)
     allowed = (f"a system of harness/definition/systems ({', '.join(available_systems())}) or the path of an "
                "SSP archive (.ssp) or OspSystemStructure.xml (.xml)")

@@ -8,9 +8,17 @@ from pathlib import Path
 
 from harness.definition.config import ConfigError, Table, read_toml
 from harness.paths import SYSTEMS_DIR
-from harness.engine.system import (COMPONENT_NAME, FMU_PATH_ALLOWED, SCHEMES, Component, Connection, System,
-                                   fmu_path_problem, split)
+from harness.engine.system import FMU_PATH_ALLOWED, SCHEMES, Component, System, Wiring, fmu_path_problem, split
 
+
+#: The suffixes of the system structure files a scenario's ``system`` may name (an SSP
+#: archive, an OspSystemStructure.xml; read by harness/structure/).
+STRUCTURE_SUFFIXES = (".ssp", ".xml")
+
+
+def is_structure_file(path) -> bool:
+    """Whether ``path`` names an SSP archive (``.ssp``) or an OSP system structure (``.xml``)."""
+    return Path(str(path)).suffix.lower() in STRUCTURE_SUFFIXES
 
 
 def available_systems() -> tuple[str, ...]:
@@ -35,36 +43,35 @@ def load_system(name_or_path) -> System:
     top = Table(str(path), read_toml(path))
     top.only(("description", "scheme", "step", "connections", "components"))
 
-    components = []
+    wiring = Wiring()
     for i, item in enumerate(top.array("components", what="an array of [[components]] tables")):
         c = Table(str(path), item, f"components[{i}].")
         c.only(("name", "fmu"))
         name = c.string("name")
-        if not COMPONENT_NAME.match(name) or name in (x.name for x in components):
-            raise c.error("name", f"{name!r} is not allowed", "a unique identifier without dots")
+        problem = wiring.name_problem(name)
+        if problem:
+            raise c.error("name", problem.problem, problem.allowed)
         fmu = c.string("fmu")
         problem = fmu_path_problem(fmu)
         if problem:
             raise c.error("fmu", f"{fmu!r} {problem}", FMU_PATH_ALLOWED + ", relative to the FMU directory")
-        components.append(Component(name, fmu))
-    if not components:
+        wiring.add_component(Component(name, fmu))
+    if not wiring.components:
         raise ConfigError(str(path), "components", "empty", "at least one [[components]] table")
 
-    names = [c.name for c in components]
-    connections, fed = [], set()
     for i, pair in enumerate(top.array("connections", [], "an array of [source, destination] pairs")):
         key = f"connections[{i}]"
-        allowed = f'["component.output", "component.input"] with a component of {", ".join(names)}'
-        if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(s, str) for s in pair)
-                and all(split(s)[0] in names and split(s)[1] for s in pair)):
-            raise ConfigError(str(path), key, f"{pair!r} is not allowed", allowed)
-        if pair[1] in fed:
-            raise ConfigError(str(path), key, f"input {pair[1]} is connected twice",
-                              "one source per input")
-        fed.add(pair[1])
-        connections.append(Connection(*pair))
+        ends = (tuple(split(s) for s in pair)
+                if isinstance(pair, list) and len(pair) == 2 and all(isinstance(s, str) for s in pair) else None)
+        if ends is None or not wiring.joins(*ends):
+            raise ConfigError(str(path), key, f"{pair!r} is not allowed",
+                              f'["component.output", "component.input"] with a component of '
+                              f'{", ".join(wiring.names)}')
+        problem = wiring.add_connection(*ends)
+        if problem:
+            raise ConfigError(str(path), key, problem.problem, problem.allowed)
 
     return System(name=path.stem, description=top.string("description", ""),
                   scheme=top.string("scheme", SCHEMES[0], SCHEMES),
                   step=top.number("step", minimum=0.0, strict=True),
-                  components=tuple(components), connections=tuple(connections))
+                  components=tuple(wiring.components), connections=tuple(wiring.connections))

@@ -11,6 +11,10 @@ names ``"component.variable"``, output first::
     [[components]]
     name = "road"
     fmu = "Road.fmu"
+
+The rules on names, connections and FMU paths hold for every description of a system
+(a system file, an SSP archive, an OspSystemStructure.xml) and are written once, here:
+`Wiring` and `fmu_path_problem`; each reader words a problem in its own error.
 """
 from __future__ import annotations
 
@@ -26,6 +30,10 @@ COMPONENT_NAME = re.compile(r"[A-Za-z_]\w*\Z")
 FMU_PATH_ALLOWED = ("a relative path of /-separated names of letters, digits, _ . + - ending in .fmu "
                     "(no '..', not absolute, no URI)")
 _FMU_SEGMENT = re.compile(r"[\w.+-]+\Z")
+#: What `Wiring.name_problem` accepts as a name, for error messages.
+COMPONENT_NAME_ALLOWED = "a unique identifier without dots"
+#: What `Wiring.add_connection` accepts of a second connection to an input.
+ONE_SOURCE = "one source per input"
 
 
 def fmu_path_problem(path: str) -> str | None:
@@ -102,3 +110,92 @@ class System:
     def names(self) -> tuple[str, ...]:
         """Component names in coupling order."""
         return tuple(c.name for c in self.components)
+
+
+@dataclass(frozen=True)
+class WiringProblem:
+    """Why a component or a connection breaks the rules of `Wiring`: the two parts of
+    the reader's error (``ConfigError(file, element, problem, allowed)``)."""
+
+    problem: str
+    allowed: str
+
+
+class Wiring:
+    """The components and connections of one system, taken in the order of its
+    description, under the rules every description follows (a system file, an SSP's
+    SSD, an OspSystemStructure.xml).
+
+    The rules: a component name is an identifier without dots (`COMPONENT_NAME`) that no
+    earlier component has; a connection joins variables of components taken before it;
+    an input has one source. The methods return the problem instead of raising it: each
+    reader puts it into its own ``ConfigError``, naming its file and element, between
+    the checks of its own format (an SSP checks a component's source before its name,
+    the connectors of a connection after `joins` and before `add_connection`), so each
+    reader keeps the order of its checks and its messages.
+
+    Attributes
+    ----------
+    components : list of Component
+        Taken so far, in order.
+    connections : list of Connection
+        Taken so far, in order.
+    """
+
+    def __init__(self):
+        self.components: list[Component] = []
+        self.connections: list[Connection] = []
+        self._fed: set[str] = set()
+
+    @property
+    def names(self) -> list[str]:
+        """The names of the components taken so far."""
+        return [c.name for c in self.components]
+
+    def name_problem(self, name) -> WiringProblem | None:
+        """The problem of ``name`` as the next component's name (missing, not an
+        identifier, or taken), or None."""
+        if not isinstance(name, str) or not COMPONENT_NAME.match(name) or name in self.names:
+            return WiringProblem(f"{name!r} is not allowed", COMPONENT_NAME_ALLOWED)
+        return None
+
+    def add_component(self, component: Component) -> None:
+        """Take ``component``, whose name the reader has checked with `name_problem`.
+
+        Raises
+        ------
+        ValueError
+            If its name breaks the rules (a reader that did not check it).
+        """
+        problem = self.name_problem(component.name)
+        if problem:
+            raise ValueError(f"component name {problem.problem}; allowed: {problem.allowed}")
+        self.components.append(component)
+
+    def joins(self, source: tuple, destination: tuple) -> bool:
+        """Whether both ends, each ``(component, variable)``, name a component taken and
+        a variable (non-empty). The reader words the problem: its own spelling of a
+        connection and what it allows."""
+        names = self.names
+        return all(component in names and bool(variable) for component, variable in (source, destination))
+
+    def add_connection(self, source: tuple, destination: tuple) -> WiringProblem | None:
+        """Take the connection from output ``source`` to input ``destination`` (each
+        ``(component, variable)``, checked by `joins`), or give the problem if the input
+        has a source already and take nothing.
+
+        Raises
+        ------
+        ValueError
+            If an end names no component taken or no variable (a reader that did not
+            check `joins`).
+        """
+        if not self.joins(source, destination):
+            raise ValueError(f"connection {source!r} -> {destination!r} joins no components of "
+                             f"{', '.join(self.names)}")
+        source, destination = (f"{c}.{v}" for c, v in (source, destination))
+        if destination in self._fed:
+            return WiringProblem(f"input {destination} is connected twice", ONE_SOURCE)
+        self._fed.add(destination)
+        self.connections.append(Connection(source, destination))
+        return None
