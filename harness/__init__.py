@@ -1,0 +1,18 @@
+"""The harness: co-simulation of the project's FMUs, in layers.
+
+Each layer imports only the layers below it (tests/test_architecture.py checks this and
+that no import cycle exists, counting imports inside functions):
+
+1. ``harness.__main__`` -- the command line; each subcommand imports what it uses only.
+2. Tools: ``harness.check`` (FMI compliance), ``harness.studies`` (the paper's studies on
+   Dask), ``harness.compare`` (the comparison of the designs), ``harness.bench`` (the
+   co-simulation against the monolithic loop).
+3. ``harness.runner`` -- runs a scenario: the co-simulation, its monolithic reference,
+   the output files.
+4. ``harness.structure`` -- system structure files (SSP 1.0, OSP) written and read back.
+5. ``harness.definition`` -- what a run is, as data: scenarios, system files, their keys.
+6. ``harness.engine`` -- the co-simulation engine: FMU instances, the master, results.
+7. ``semiactive`` (fmu_src/semiactive) -- the model package, shipped in every FMU.
+
+``harness.paths`` (the project's paths) may be imported by every layer.
+"""

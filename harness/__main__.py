@@ -1,4 +1,9 @@
-"""Command line of the harness: ``python -m harness {run,compare,bench,check,study}``."""
+"""Command line of the harness: ``python -m harness {run,compare,bench,check,study}``.
+
+A lean start: only the subcommand that runs has its arguments defined and its modules
+imported, so ``--help`` imports nothing of the simulation and ``run`` none of the
+studies' (Dask, python-control, slycot) or the checker's (docs/performance.md).
+"""
 from __future__ import annotations
 
 import argparse
@@ -8,12 +13,6 @@ import sys
 from pathlib import Path
 
 from harness.paths import DEFAULT_FMUS
-
-from harness.definition.config import ConfigError
-from harness.engine.fmu import FmuError
-from harness.definition.scenario import DESIGNS, Scenario, parse_override
-from harness.engine.files import output_dir
-from harness.engine.system import SCHEMES
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +34,8 @@ examples:
 
 def _run(args) -> int:
     from harness import runner
+    from harness.definition.scenario import Scenario, parse_override
+    from harness.engine.files import output_dir
 
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario.from_data({}, "defaults")
     overrides = dict(parse_override(text) for text in args.set)
@@ -61,13 +62,6 @@ def _compare(args) -> int:
     return 0
 
 
-def _study(args) -> int:
-    from harness import studies
-
-    output_dir(args.out)                # before the cluster starts and the runs are done
-    return studies.run(args)
-
-
 def _bench(args) -> int:
     from harness.bench import bench, report
 
@@ -75,20 +69,23 @@ def _bench(args) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m harness", epilog=EPILOG,
-                                formatter_class=argparse.RawDescriptionHelpFormatter,
-                                description="Co-simulate the semi-active suspension FMUs "
-                                            "(road, vehicle plant, controller) with a Gauss-Seidel master.")
-    p.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
-    sub = p.add_subparsers(dest="command", required=True)
+def _study(args) -> int:
+    from harness import studies
+    from harness.engine.files import output_dir
 
-    def fmus(q):
-        q.add_argument("--fmus", type=Path, default=DEFAULT_FMUS, metavar="DIR",
-                       help=f"directory with the FMUs (default: {DEFAULT_FMUS})")
+    output_dir(args.out)                # before the cluster starts and the runs are done
+    return studies.run(args)
 
-    run = sub.add_parser("run", help="run one scenario: DIR/timeseries.csv and DIR/metrics.json",
-                         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+def _fmus(q) -> None:
+    q.add_argument("--fmus", type=Path, default=DEFAULT_FMUS, metavar="DIR",
+                   help=f"directory with the FMUs (default: {DEFAULT_FMUS})")
+
+
+def _run_arguments(run) -> None:
+    from harness.engine.system import SCHEMES
+    from semiactive.domain import DESIGNS, PHASES
+
     run.add_argument("scenario", nargs="?", type=Path, metavar="SCENARIO.toml",
                      help="scenario file (default: the built-in defaults, docs/cosimulation.md)")
     run.add_argument("--system", metavar="PATH",
@@ -97,7 +94,7 @@ def parser() -> argparse.ArgumentParser:
                           "step and stop time are the run's defaults (system; the FMUs are the file's)")
     run.add_argument("--scheme", choices=SCHEMES,
                      help="coupling scheme instead of the system's (jacobi: libcosim's and fmpy's order)")
-    run.add_argument("--road", choices=("coordinate", "antiphase"), help="road phase (road.phase)")
+    run.add_argument("--road", choices=PHASES, help="road phase (road.phase)")
     run.add_argument("--design", choices=DESIGNS, help="controller design (design)")
     run.add_argument("--speed", type=float, metavar="M_S", help="forward speed [m/s] (speed)")
     run.add_argument("--duration", type=float, metavar="S", help="simulated time [s] (duration)")
@@ -105,50 +102,87 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                      help="set any scenario key, e.g. plant.K_f=30000, road.class=D, record.every=10 "
                           "(repeatable; the value is read as TOML, else as a string)")
-    fmus(run)
+    _fmus(run)
     run.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     run.set_defaults(func=_run)
 
-    cmp = sub.add_parser("compare", help="the paper's Figs. 16-18 and a metrics table",
-                         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+
+def _compare_arguments(cmp) -> None:
     cmp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
-    fmus(cmp)
+    _fmus(cmp)
     cmp.add_argument("--duration", type=float, default=20.0, metavar="S", help="simulated time [s] (20)")
     cmp.add_argument("--seed", type=int, default=1, metavar="N", help="road seed (1)")
     cmp.set_defaults(func=_compare)
 
-    bench = sub.add_parser("bench", help="co-simulation speed against the monolithic reference",
-                           epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    fmus(bench)
+
+def _bench_arguments(bench) -> None:
+    _fmus(bench)
     bench.add_argument("--repeat", type=int, default=5, metavar="N", help="repeats, median (5)")
     bench.set_defaults(func=_bench)
 
+
+def _check_arguments(chk) -> None:
     from harness import check
-    chk = sub.add_parser("check", help="FMI 2.0 compliance report per FMU; exit 1 on any problem",
-                         epilog=check.EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    fmus(chk)
+
+    chk.epilog = check.EPILOG
+    _fmus(chk)
     check.add_arguments(chk)
     chk.set_defaults(func=check.run)
 
+
+def _study_arguments(study) -> None:
     from harness import studies
-    study = sub.add_parser("study", help="a paper study (frequency-response, damping, kw2, comparison) "
-                                         "on Dask, resumable", epilog=EPILOG,
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
+
     studies.add_arguments(study)
     study.set_defaults(func=_study)
+
+
+#: The subcommands: their one-line help and the function that defines their arguments
+#: (called only for the subcommand given, so only its modules are imported).
+COMMANDS = {
+    "run": ("run one scenario: DIR/timeseries.csv and DIR/metrics.json", _run_arguments),
+    "compare": ("the paper's Figs. 16-18 and a metrics table", _compare_arguments),
+    "bench": ("co-simulation speed against the monolithic reference", _bench_arguments),
+    "check": ("FMI 2.0 compliance report per FMU; exit 1 on any problem", _check_arguments),
+    "study": ("a paper study (frequency-response, damping, kw2, comparison) on Dask, resumable",
+              _study_arguments),
+}
+
+
+def parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The command line, with the arguments of ``command`` only (None: the overview)."""
+    p = argparse.ArgumentParser(prog="python -m harness", epilog=EPILOG,
+                                formatter_class=argparse.RawDescriptionHelpFormatter,
+                                description="Co-simulate the semi-active suspension FMUs "
+                                            "(road, vehicle plant, controller) with a Gauss-Seidel master.")
+    p.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
+    sub = p.add_subparsers(dest="command", required=True)
+    for name, (help_text, arguments) in COMMANDS.items():
+        q = sub.add_parser(name, help=help_text, epilog=EPILOG,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        if name == command:
+            arguments(q)
     return p
 
 
 def main(argv=None) -> int:
-    args = parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    args = parser(command if command in COMMANDS else None).parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
-    except (ConfigError, FmuError, OSError, ValueError) as e:    # OSError: --out, disk full, ...
-        log.error("%s", e)
-    except KeyError as e:
-        log.error("%s", e.args[0])
+    except Exception as e:
+        from harness.definition.config import ConfigError
+        from harness.engine.fmu import FmuError
+
+        if isinstance(e, (ConfigError, FmuError, OSError, ValueError)):   # OSError: --out, disk full
+            log.error("%s", e)
+        elif isinstance(e, KeyError):
+            log.error("%s", e.args[0])
+        else:
+            raise
     return 1
 
 

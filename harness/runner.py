@@ -14,10 +14,6 @@ from pathlib import Path
 import numpy as np
 from fmpy import read_model_description
 
-from semiactive.closed_loop import simulate as closed_loop
-from semiactive.controller import DiscreteController, HinfRuntime, PassiveController
-from semiactive.plant import PLANT_OUTPUT_NAMES, DiscretePlant
-from semiactive.road import RoadInput, RoadProfile
 
 from harness.definition.config import ConfigError
 from harness.engine.master import simulate, step_count
@@ -120,6 +116,8 @@ def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None 
 
 def _controller(scenario: Scenario, fmu_dir):
     """The controller object the controller FMU runs for the scenario's design."""
+    from semiactive.controller import DiscreteController, HinfRuntime, PassiveController
+
     d = scenario.plant_params().damper
     if scenario.design == "passive":
         return PassiveController(d.passive)
@@ -147,6 +145,12 @@ def reference(scenario: Scenario, fmu_dir=None, scheme: str = "gauss-seidel") ->
     scheme : {"gauss-seidel", "jacobi"}
         The co-simulation's coupling scheme to reproduce.
     """
+    # The model objects here, not at the top: `run` needs none of them (and scipy.linalg
+    # loads with the plant FMU), a lean start (docs/performance.md).
+    from semiactive.closed_loop import simulate as closed_loop
+    from semiactive.plant import PLANT_OUTPUT_NAMES, DiscretePlant
+    from semiactive.road import RoadInput, RoadProfile
+
     t_wall = clock.perf_counter()
     # The loop's outputs, the commands, and this function's columns and their stack.
     check_recording(scenario, 2 * (len(PLANT_OUTPUT_NAMES) + 16))

@@ -292,6 +292,8 @@ def _events(events, start: float, step: float, n_steps: int, slaves, feeds):
 def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0.0,
              step: float | None = None, parameters: dict | None = None, record="all",
              events=(), progress: bool = False) -> Result:
+    # long: the 1 ms step loop and its set-up stay in one function: a call per step
+    # costs more than the FMI calls it would organise (docs/performance.md).
     """Co-simulate ``system`` from ``start_time`` to ``stop_time`` with the Gauss-Seidel master.
 
     Parameters
