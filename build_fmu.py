@@ -142,10 +142,11 @@ def update_designs(cache: Path = DEFAULT_CACHE) -> dict[str, str]:
     """Synthesise the H-infinity designs with this code and ship them: `DESIGNS_DIR`/*.npz
     and ``designs.json`` (each design's `semiactive.synthesis.design_key`); returns the keys.
     Needs the [synthesis] extra."""
+    if str(SOURCES) not in sys.path:
+        sys.path.insert(0, str(SOURCES))
     from semiactive import synthesis
-    from HinfController import DESIGNS
-
     from semiactive.controller import DiscreteController
+    from HinfController import DESIGNS
 
     keys = {}
     for design in DESIGNS[1:]:

@@ -269,3 +269,158 @@ def test_fmpy_simulate_with_its_own_step_choice_runs_the_controller_to_the_end(f
     result = simulate_fmu(str(fmu_dir / "HinfController.fmu"), stop_time=20.0,
                           start_values={"design": "hinf_susp"})
     assert len(result) == 626 and result["time"][-1] == pytest.approx(20.0)
+
+
+BODY_ABOVE_WHEELS = [f"{stem}{i}" for stem in ("v_b", "z_b") for i in range(1, 5)]
+
+
+def test_plant_fmu_outputs_the_body_motion_above_each_wheel_as_the_python_model(fmu_dir):
+    """v_b1..4 [m/s], z_b1..4 [m]: declared outputs without dependencies (no feedthrough),
+    0 at the static equilibrium, and bit for bit DiscretePlant's on a rough input."""
+    with zipfile.ZipFile(fmu_dir / "VehiclePlant.fmu") as z:
+        root = ElementTree.fromstring(z.read("modelDescription.xml"))
+    variables = list(root.find("ModelVariables"))
+    index = {v.get("name"): k + 1 for k, v in enumerate(variables)}
+    unknowns = {int(u.get("index")): u.get("dependencies") for u in root.find("ModelStructure").find("Outputs")}
+    for name in BODY_ABOVE_WHEELS:
+        scalar = variables[index[name] - 1]
+        assert scalar.get("causality") == "output"
+        assert scalar.find("Real").get("unit") == ("m/s" if name.startswith("v") else "m")
+        assert unknowns[index[name]] == ""
+    rng = np.random.default_rng(8)
+    n = 400
+    z_r = np.cumsum(rng.normal(scale=2e-4, size=(n, 4)), axis=0)
+    c_cmd = rng.uniform(0.0, 12000.0, size=(n, 4))
+    model = DiscretePlant(PlantParams(), DT)
+    rows = [PLANT_OUTPUT_INDEX[name] for name in BODY_ABOVE_WHEELS]
+    with started(fmu_dir, "VehiclePlant") as plant:
+        inputs = plant.vr(*[f"z_r{i}" for i in range(1, 5)], *[f"c_cmd{i}" for i in range(1, 5)])
+        outputs = plant.vr(*BODY_ABOVE_WHEELS)
+        assert plant.fmu.getReal(outputs) == [0.0] * 8
+        moved = False
+        for k in range(n):
+            plant.fmu.setReal(inputs, [*z_r[k], *c_cmd[k]])
+            plant.do_step(k * DT, DT)
+            model.step(z_r[k], c_cmd[k])
+            got = plant.fmu.getReal(outputs)
+            assert got == model.y[rows].tolist()
+            moved |= min(abs(g) for g in got) > 0
+        assert moved
+
+
+def _docs_example():
+    """The code block of docs/fmus.md "Driving the plant from your own script", run as is."""
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "docs" / "fmus.md").read_text()
+    section = text.split("## Driving the plant from your own script", 1)[1].split("\n## ", 1)[0]
+    code = section.split("```python\n", 1)[1].split("```", 1)[0]
+    namespace = {"__name__": "fmus_md_example"}
+    exec(compile(code, "docs/fmus.md", "exec"), namespace)
+    return namespace
+
+
+def test_the_skyhook_example_of_the_docs_runs_and_is_the_python_model(fmu_dir):
+    """The docs' script: fmpy's FMU2Slave, Road.fmu -> VehiclePlant.fmu -> skyhook from
+    v_b at 1 ms. It must be DiscretePlant on RoadInput bit for bit (same code, same
+    doubles), switch between c_min and c_sky, and damp the body better than the passive
+    dampers: the sign check of v_b (the anti-skyhook law, v_b v_s < 0, gives 3.4 times
+    the passive RMS; measured skyhook 0.040 m/s, passive 0.058 m/s)."""
+    from semiactive.road import RoadInput
+    example = _docs_example()
+    y, c = example["skyhook"](fmu_dir)
+    assert example["log"] == [] and y.shape == (5001, 8) and c.shape == (5000, 4)
+    assert set(np.unique(c)) == {100.0, 4000.0}
+    p = PlantParams()
+    road = RoadInput(RoadProfile.iso8608("C", seed=1), p.V, p.vehicle.wheelbase, "antiphase")
+    rows = [PLANT_OUTPUT_INDEX[f"{stem}{i}"] for stem in ("v_b", "v_s") for i in range(1, 5)]
+    for damping in ("skyhook", "passive"):
+        model = DiscretePlant(p, DT)
+        Y = [model.y[rows].copy()]
+        for k in range(len(c)):
+            model.step(road.heights(k * DT + DT), c[k] if damping == "skyhook" else p.damper.passive)
+            Y.append(model.y[rows].copy())
+        if damping == "skyhook":
+            assert np.array_equal(np.array(Y), y)
+        else:
+            passive = np.array(Y)
+    sky, still = (np.sqrt(np.mean(v[1000:, :4] ** 2, axis=0)) for v in (y, passive))   # after the fade-in
+    assert np.all(sky < 0.8 * still), (sky, still)
+
+
+def test_the_pitfalls_the_docs_example_guards_against(fmu_dir):
+    """docs/fmus.md's list, with fmpy's FMU2Slave: a step that does not continue the last
+    is fmi2Discard (FMICallException, status 2), logged, the state unchanged, the right
+    step then runs; a parameter set after initialization returns fmi2OK with an error
+    message, and then every step is refused; with loggingOn=False errors still arrive."""
+    from fmpy.fmi1 import FMICallException
+    example = _docs_example()
+    log, fmu_path = example["log"], str(fmu_dir / "VehiclePlant.fmu")
+    plant, vr, folder = example["open_fmu"](fmu_path, "pitfalls")
+    try:
+        plant.enterInitializationMode()
+        plant.exitInitializationMode()
+        plant.doStep(0.0, DT)
+        before = plant.getReal([vr["c_1"]])
+        with pytest.raises(FMICallException) as error:
+            plant.doStep(0.5, DT)
+        assert error.value.status == 2
+        assert any("the step starts at t = 0.5 s and the last one ended at 0.001 s" in m
+                   for _, s, m in log if s == 3), log
+        assert plant.getReal([vr["c_1"]]) == before
+        plant.doStep(DT, DT)
+        seen = len(log)
+        plant.setReal([vr["V"]], [20.0])                    # returns: fmi2OK
+        with pytest.raises(RuntimeError, match="V is a fixed parameter"):
+            example["fail_on_logged_errors"](seen, "set V")
+        with pytest.raises(FMICallException) as error:
+            plant.doStep(2 * DT, DT)
+        assert error.value.status == 2
+    finally:
+        plant.terminate()
+        plant.freeInstance()
+        example["shutil"].rmtree(folder, ignore_errors=True)
+    # loggingOn=False: the error of a refused parameter reaches the logger all the same.
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(fmu_path)
+    folder = extract(fmu_path)
+    quiet = FMU2Slave(guid=md.guid, unzipDirectory=folder, modelIdentifier=md.coSimulation.modelIdentifier,
+                      instanceName="quiet")
+    try:
+        quiet.instantiate(callbacks=example["callbacks"], loggingOn=False)
+        quiet.setupExperiment(startTime=0.0)
+        seen = len(log)
+        quiet.setReal([vr["V"]], [0.0])
+        quiet.enterInitializationMode()
+        quiet.exitInitializationMode()
+        assert any(name == "quiet" and s == 3 and "V = 0.0 is not allowed" in m for name, s, m in log[seen:]), log
+    finally:
+        quiet.terminate()
+        quiet.freeInstance()
+        example["shutil"].rmtree(folder, ignore_errors=True)
+
+
+def test_an_fmu_whose_code_is_not_its_model_description_refuses_to_run(fmu_dir, tmp_path):
+    """In a Python host an FMU runs the `semiactive` the process imported first: if that is
+    another version than the FMU's, its variables sit at other value references than the
+    model description says. Made here by swapping two outputs in a copy's model
+    description: the instance is refused at initialization, naming the mismatch, instead
+    of publishing every value in the wrong place."""
+    copy = tmp_path / "VehiclePlant.fmu"
+    with zipfile.ZipFile(fmu_dir / "VehiclePlant.fmu") as src, zipfile.ZipFile(copy, "w") as dst:
+        for item in src.infolist():
+            data = src.read(item)
+            if item.filename == "modelDescription.xml":
+                data = data.replace(b'name="a_z1"', b'name="SWAP"').replace(b'name="a_z2"', b'name="a_z1"') \
+                           .replace(b'name="SWAP"', b'name="a_z2"')
+            dst.writestr(item, data)
+    slave = Slave(copy, "foreign")
+    try:
+        slave.instantiate()
+        slave.enter_initialization()
+        with pytest.raises(FmuError) as error:
+            slave.exit_initialization()
+        assert any("declares other variables than its modelDescription.xml" in m and "'a_z1' here, 'a_z2' there" in m
+                   for m in error.value.messages), error.value.messages
+    finally:
+        slave.close()

@@ -147,3 +147,62 @@ def test_raised_road_settles_the_body_at_the_raise():
     assert out(Y, "z_cg")[-1] == pytest.approx(raise_, abs=1e-6)
     for name in ("phi", "theta", "z_s1", "z_s4", "beta", "gamma"):
         assert abs(out(Y, name)[-1]) < 1e-6
+
+
+BODY_ABOVE_WHEELS = tuple(f"{stem}{i}" for stem in ("v_b", "z_b") for i in (1, 2, 3, 4))
+
+
+def test_body_velocity_above_each_wheel_is_the_rate_of_its_displacement():
+    """Finite differences of z_b_i over each 1 ms step against the step's trapezoid mean of
+    v_b_i, on a rough road with switching dampers.
+
+    Within a step the discretisation is the exact solution of the continuous model for
+    its inputs, in which dz_b/dt = v_b, so the only difference is the trapezoid rule's
+    error h^2/12 |dv_b^2/dt^2| = h^2/12 |da_b/dt| at some point of the step. The body's
+    jerk is estimated from the a_z_i outputs (their per-step slope); the factor 2 covers
+    its peak inside a step, above the per-step mean (the damper-force slope and the held
+    road change at each step). Measured: 1.02-1.03 of h^2/12 max|da_z/dt|, 1e-4 to 6e-4
+    of the peak body velocity."""
+    p = PlantParams()
+    n = 5000
+    road = RoadInput(RoadProfile.iso8608("C", seed=2), p.V, p.vehicle.wheelbase, "antiphase")
+    plant = DiscretePlant(p, DT)
+    y0 = plant.y.copy()
+    Y = np.vstack([y0, run(plant, road.heights_array((np.arange(n) + 1) * DT), switching_commands(n, 3))])
+    for i in (1, 2, 3, 4):
+        z, v, a = out(Y, f"z_b{i}"), out(Y, f"v_b{i}"), out(Y, f"a_z{i}")
+        error = np.abs(np.diff(z) / DT - (v[1:] + v[:-1]) / 2)
+        bound = 2 * DT ** 2 / 12 * np.abs(np.diff(a) / DT).max()
+        assert error.max() <= bound, (i, error.max(), bound)
+        # Not a vacuous bound: the body moves, and one step's lag would be far outside it.
+        assert bound < 1e-2 * np.abs(v).max()
+        assert np.abs(np.diff(z) / DT - v[:-1]).max() > 10 * bound
+
+
+def test_body_above_the_left_and_right_wheels_moves_alike_on_the_coordinate_road():
+    # Both tracks see the same heights: v_b1 = v_b2, v_b3 = v_b4 (and z_b) to round-off,
+    # 1e-9 of the motion as in test_road_symmetry (measured 1.3e-15 m/s of 0.22 m/s: the
+    # roll is round-off, not exactly 0, so not bit for bit).
+    for use_suspension_model in (True, False):
+        p = PlantParams(use_suspension_model=use_suspension_model)
+        n = 3000
+        road = RoadInput(RoadProfile.iso8608("C", seed=3), p.V, p.vehicle.wheelbase, "coordinate")
+        Y = run(DiscretePlant(p, DT), road.heights_array((np.arange(n) + 1) * DT), np.tile(p.damper.passive, (n, 1)))
+        for stem in ("v_b", "z_b"):
+            for left, right in ((1, 2), (3, 4)):
+                scale = np.abs(out(Y, f"{stem}{left}")).max()
+                assert scale > 0
+                assert np.abs(out(Y, f"{stem}{left}") - out(Y, f"{stem}{right}")).max() <= 1e-9 * scale
+
+
+def test_body_above_each_wheel_is_at_rest_at_the_static_equilibrium():
+    # Positions are deviations from the static equilibrium: at the start, and on a flat
+    # road, the body is still, exactly.
+    p = PlantParams()
+    plant = DiscretePlant(p, DT)
+    rows = [PLANT_OUTPUT_INDEX[name] for name in BODY_ABOVE_WHEELS]
+    assert np.all(plant.y[rows] == 0.0)
+    Y = run(plant, np.zeros((200, 4)), switching_commands(200, 4))
+    assert np.all(Y[:, rows] == 0.0)
+    plant.reset(damping=(5000.0, 100.0, 3000.0, 800.0))
+    assert np.all(plant.y[rows] == 0.0)

@@ -81,3 +81,62 @@ def test_static_gain_of_a_raised_road():
     for name, expected in (("z_cg", 1.0), ("phi", 0.0), ("theta", 0.0), ("z_s1", 0.0),
                            ("a_y", 0.0), ("beta", 0.0), ("gamma", 0.0)):
         assert raised[OUTPUT_INDEX[name]] == pytest.approx(expected, abs=1e-9)
+
+
+CORNERS = (1, 2, 3, 4)   # wheels 1 FL, 2 FR, 3 RL, 4 RR
+
+
+@pytest.mark.parametrize("use_suspension_model", (True, False))
+def test_body_motion_above_a_wheel_minus_the_wheels_is_the_stroke(use_suspension_model):
+    # Eq. 2: z_s = z_b - z_u (> 0 in extension) and v_s = v_b - dz_u, at a random point of
+    # the equations to rounding (a few ulps of the terms), and exactly as rows of C.
+    p = PlantParams(use_suspension_model=use_suspension_model)
+    rng = np.random.default_rng(11)
+    x, u = rng.normal(size=N_STATES), rng.normal(size=len(INPUT_NAMES))
+    _, y = vehicle_equations(x, u[:4], u[4:8], u[8], p)
+    lin = vehicle_model(p)
+    for i in CORNERS:
+        for body, wheel, stroke in ((f"v_b{i}", f"dz_u{i}", f"v_s{i}"), (f"z_b{i}", f"z_u{i}", f"z_s{i}")):
+            b, w = y[OUTPUT_INDEX[body]], x[State[wheel]]
+            assert abs((b - w) - y[OUTPUT_INDEX[stroke]]) <= 4 * np.finfo(float).eps * max(abs(b), abs(w))
+            unit = np.zeros(N_STATES)
+            unit[State[wheel]] = 1.0
+            row = lin.C[OUTPUT_INDEX[body]]
+            assert np.array_equal(row - unit, lin.C[OUTPUT_INDEX[stroke]]), (body, stroke)
+            # Body motion only: no unsprung, lateral or force state, and no direct feedthrough.
+            wheels = [State[f"{stem}{j}"] for stem in ("z_u", "dz_u") for j in CORNERS]
+            assert np.all(row[wheels] == 0) and np.all(row[State.beta:] == 0)
+            assert np.all(lin.D[OUTPUT_INDEX[body]] == 0)
+
+
+def test_body_velocity_above_a_wheel_is_the_rate_of_its_displacement_in_the_model():
+    # d(z_b)/dt = C_zb (A x + B u) must be C_vb x: the kinematic rows of A are exact 0/1.
+    lin = vehicle_model(PlantParams())
+    for i in CORNERS:
+        z_b, v_b = lin.C[OUTPUT_INDEX[f"z_b{i}"]], lin.C[OUTPUT_INDEX[f"v_b{i}"]]
+        assert np.array_equal(z_b @ lin.A, v_b) and np.all(z_b @ lin.B == 0)
+        assert np.any(v_b != 0)
+
+
+def test_body_above_each_wheel_follows_the_corner_geometry():
+    # Heave moves every corner, roll phi > 0 lifts the left (1, 3) and lowers the right
+    # (2, 4) by T/2 per rad, pitch theta > 0 lowers the front (1, 2) by l_f, lifts the rear.
+    p = PlantParams()
+    v = p.vehicle
+    expected = {State.z_cg: [1, 1, 1, 1], State.phi: [v.T_f / 2, -v.T_f / 2, v.T_r / 2, -v.T_r / 2],
+                State.theta: [-v.l_f, -v.l_f, v.l_r, v.l_r]}
+    for position, corners in expected.items():
+        x = np.zeros(N_STATES)
+        x[position] = 1.0
+        x[position + 7] = 2.0                 # the matching rate: dz_cg, dphi, dtheta
+        _, y = vehicle_equations(x, np.zeros(4), np.zeros(4), 0.0, p)
+        assert [y[OUTPUT_INDEX[f"z_b{i}"]] for i in CORNERS] == pytest.approx(corners, rel=1e-15)
+        assert [y[OUTPUT_INDEX[f"v_b{i}"]] for i in CORNERS] == pytest.approx(2 * np.array(corners), rel=1e-15)
+
+
+def test_raised_road_raises_the_body_above_every_wheel_by_the_raise():
+    lin = passive_model(PlantParams()).select(inputs=["z_r1", "z_r2", "z_r3", "z_r4"])
+    raised = (lin.D - lin.C @ np.linalg.solve(lin.A, lin.B)) @ np.ones(4)
+    for i in CORNERS:
+        assert raised[OUTPUT_INDEX[f"z_b{i}"]] == pytest.approx(1.0, abs=1e-9)
+        assert raised[OUTPUT_INDEX[f"v_b{i}"]] == pytest.approx(0.0, abs=1e-9)

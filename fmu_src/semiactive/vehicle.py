@@ -70,6 +70,8 @@ DELTA_IN = 8
 #: Outputs: everything the FMUs, the controller and the metrics use.
 OUTPUT_NAMES = (
     _numbered("a_z")        # m/s^2, body vertical acceleration above each wheel
+    + _numbered("v_b")      # m/s, body vertical velocity above each wheel (Eq. 2's body term)
+    + _numbered("z_b")      # m, body vertical displacement above each wheel
     + _numbered("v_s")      # m/s, suspension stroke velocity (Eq. 2, differentiated)
     + _numbered("z_s")      # m, suspension stroke (Eq. 2), > 0 in extension
     + _numbered("z_t")      # m, tire deflection z_r - z_u (Eq. 2), > 0 in compression
@@ -81,6 +83,8 @@ OUTPUT_INDEX = {name: i for i, name in enumerate(OUTPUT_NAMES)}
 #: Unit and description of each output.
 OUTPUT_INFO = {
     **{f"a_z{i}": ("m/s2", f"body vertical acceleration above the {w} wheel") for i, w in enumerate(WHEEL_NAMES, 1)},
+    **{f"v_b{i}": ("m/s", f"body vertical velocity above the {w} wheel, > 0 up; v_b - dz_u = v_s") for i, w in enumerate(WHEEL_NAMES, 1)},
+    **{f"z_b{i}": ("m", f"body vertical displacement above the {w} wheel, > 0 up; z_b - z_u = z_s") for i, w in enumerate(WHEEL_NAMES, 1)},
     **{f"v_s{i}": ("m/s", f"{w} suspension stroke velocity, > 0 extending") for i, w in enumerate(WHEEL_NAMES, 1)},
     **{f"z_s{i}": ("m", f"{w} suspension stroke (Eq. 2), > 0 extended") for i, w in enumerate(WHEEL_NAMES, 1)},
     **{f"z_t{i}": ("m", f"{w} tire deflection z_r - z_u (Eq. 2), > 0 compressed") for i, w in enumerate(WHEEL_NAMES, 1)},
@@ -99,8 +103,8 @@ OUTPUT_INFO = {
     **{f"F_y{i}": ("N", f"{w} tire side force (Eqs. 3-5), > 0 to the left") for i, w in enumerate(WHEEL_NAMES, 1)},
 }
 assert tuple(OUTPUT_INFO) == OUTPUT_NAMES
-A_Z_OUT = slice(0, 4)
-V_S_OUT = slice(4, 8)
+A_Z_OUT = slice(OUTPUT_INDEX["a_z1"], OUTPUT_INDEX["a_z4"] + 1)
+V_S_OUT = slice(OUTPUT_INDEX["v_s1"], OUTPUT_INDEX["v_s4"] + 1)
 
 
 def corner_geometry(p: PlantParams) -> np.ndarray:
@@ -143,10 +147,9 @@ def vehicle_equations(x, z_r, F, delta_f, p: PlantParams):
     z_u, dz_u, F_y = x[Z_U], x[DZ_U], x[F_Y]
     beta, gamma = x[S.beta], x[S.gamma]
 
-    # Eq. 2: strokes (> 0 in extension) and tire deflections.
-    z_s = geom @ body - z_u
-    v_s = geom @ dbody - dz_u
-    z_t = z_r - z_u
+    # Eq. 2: body motion above each wheel, strokes (> 0 in extension) and tire deflections.
+    z_b, v_b = geom @ body, geom @ dbody
+    z_s, v_s, z_t = z_b - z_u, v_b - dz_u, z_r - z_u
 
     # Eq. 1, vertical: total suspension force on the body at each corner, and the
     # unsprung masses with the signs corrected (model.md §4): the spring pulls the
@@ -188,7 +191,7 @@ def vehicle_equations(x, z_r, F, delta_f, p: PlantParams):
                            [ddz_cg, ddphi, ddtheta, dbeta, dgamma], dF_y])
     a_z = geom @ np.array([ddz_cg, ddphi, ddtheta])
     a_y = a_y_rc - v.H_r * ddphi   # Eq. 8
-    y = np.concatenate([a_z, v_s, z_s, z_t,
+    y = np.concatenate([a_z, v_b, z_b, v_s, z_s, z_t,
                         [ddz_cg, a_y, ddphi, ddtheta, body[0], dbody[0], body[1], dbody[1],
                          body[2], dbody[2], beta, gamma], F_y])
     return xdot, y
