@@ -7,6 +7,7 @@ studies' (Dask, python-control, slycot) or the checker's (docs/performance.md).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import sys
@@ -16,26 +17,94 @@ from harness.paths import DEFAULT_FMUS
 
 log = logging.getLogger(__name__)
 
-EPILOG = """\
+#: The top-level help's overview; each subcommand's ``--help`` has its own examples.
+OVERVIEW = """\
+first build the FMUs, then run a command (python -m harness COMMAND --help: its examples):
+  python build_fmu.py --out build/fmus          (or: make fmus)
+  python -m harness run --out /tmp/run
+"""
+#: The examples of each subcommand's ``--help``.
+EXAMPLES = {
+    "run": """\
 examples:
-  python build_fmu.py --out build/fmus
   python -m harness run scenarios/paper_antiphase.toml --out results/antiphase
   python -m harness run --road antiphase --design passive --duration 5 --out /tmp/run
   python -m harness run scenarios/paper_coordinate.toml --set plant.K_f=30000 \\
       --set record.every=10 --out /tmp/stiff
   python -m harness run --system build/fmus/SemiActiveSuspension.ssp --duration 5 --out /tmp/ssp
   python -m harness run --system build/fmus/OspSystemStructure.xml --scheme jacobi --out /tmp/osp
+""",
+    "compare": """\
+examples:
   python -m harness compare --out results --duration 20
+  python -m harness compare --out /tmp/compare --duration 5 --seed 2 --fmus /tmp/fmus
+""",
+    "bench": """\
+examples:
   python -m harness bench --repeat 5
+  python -m harness bench --fmus /tmp/fmus --repeat 1
+""",
+    "check": """\
+examples:
   python -m harness check build/fmus/*.fmu
+  python -m harness check --fmus build/fmus --messages
+  python -m harness check --static-only my_copy.fmu build/fmus/SemiActiveSuspension.ssp
+""",
+    "study": """\
+examples:
   python -m harness study damping --out results/damping --quick
-"""
+  python -m harness study comparison --out results/comparison --workers 4
+  python -m harness study throughput --out /tmp/throughput --doc docs/performance.md
+""",
+}
+
+
+def fmu_directory(path: Path) -> Path:
+    """``--fmus`` as an absolute path, resolved against the current folder.
+
+    Raises
+    ------
+    FileNotFoundError
+        If it is not a directory, naming the absolute path looked for and how to give or
+        build one.
+    """
+    path = Path(path).expanduser()
+    found = Path.cwd() / path
+    if not found.is_dir():
+        given = "" if path.is_absolute() else f" {path}, relative to the current folder {Path.cwd()}"
+        raise FileNotFoundError(
+            f"FMU directory {found} (--fmus{given}) not found; give the folder of the built FMUs "
+            f"with --fmus DIR, or build them: python build_fmu.py --out DIR (make fmus writes "
+            f"build/fmus in the project's folder)")
+    return found
+
+
+@contextlib.contextmanager
+def _output_kept_only_if_written(path):
+    """Remove, after an error in the ``with`` block, the folders of ``path`` it created
+    that are still empty; a folder that existed before, and any file, is never removed."""
+    path = Path.cwd() / Path(path)
+    created = []
+    for folder in (path, *path.parents):
+        if folder.exists():
+            break
+        created.append(folder)
+    try:
+        yield
+    except BaseException:
+        for folder in created:                  # deepest first
+            try:
+                folder.rmdir()                  # only an empty folder
+            except OSError:
+                break
+        raise
 
 
 def _run(args) -> int:
     from harness import runner
     from harness.definition.scenario import Scenario, parse_override
     from harness.engine.files import output_dir
+    from harness.structure import is_structure_file
 
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario.from_data({}, "defaults")
     overrides = dict(parse_override(text) for text in args.set)
@@ -45,9 +114,11 @@ def _run(args) -> int:
             overrides[key] = value
     if overrides:
         scenario = scenario.with_overrides(overrides)
-    output_dir(args.out)                # a wrong --out fails now, not after the simulation
-    result = runner.run(scenario, args.fmus, progress=True, scheme=args.scheme)
-    values = runner.write_outputs(result, scenario, args.out)
+    fmus = args.fmus if is_structure_file(scenario.system) else fmu_directory(args.fmus)
+    with _output_kept_only_if_written(args.out):
+        output_dir(args.out)            # a wrong --out fails now, not after the simulation
+        result = runner.run(scenario, fmus, progress=True, scheme=args.scheme)
+        values = runner.write_outputs(result, scenario, args.out)
     print(f"{args.out}/timeseries.csv, {args.out}/metrics.json")
     print(json.dumps({k: values[k] for k in ("az_wk_rms", "ay_wd_rms", "az_rms", "ay_rms",
                                              "steps", "wall_time_s")}, indent=2))
@@ -57,7 +128,9 @@ def _run(args) -> int:
 def _compare(args) -> int:
     from harness.compare import compare
 
-    compare(args.out, args.fmus, args.duration, args.seed, progress=True)
+    fmus = fmu_directory(args.fmus)
+    with _output_kept_only_if_written(args.out):
+        compare(args.out, fmus, args.duration, args.seed, progress=True)
     print((Path(args.out) / "metrics.md").read_text())
     return 0
 
@@ -65,16 +138,27 @@ def _compare(args) -> int:
 def _bench(args) -> int:
     from harness.bench import bench, report
 
-    print(report(bench(args.fmus, args.repeat)))
+    print(report(bench(fmu_directory(args.fmus), args.repeat)))
     return 0
+
+
+def _check(args) -> int:
+    from harness import check
+
+    if not args.paths:                  # the FMUs of --fmus
+        args.fmus = fmu_directory(args.fmus)
+    return check.run(args)
 
 
 def _study(args) -> int:
     from harness import studies
     from harness.engine.files import output_dir
 
-    output_dir(args.out)                # before the cluster starts and the runs are done
-    return studies.run(args)
+    if not args.scheduler:              # a cluster's workers may see other folders
+        args.fmus = fmu_directory(args.fmus)
+    with _output_kept_only_if_written(args.out):
+        output_dir(args.out)            # before the cluster starts and the runs are done
+        return studies.run(args)
 
 
 def _fmus(q) -> None:
@@ -124,10 +208,9 @@ def _bench_arguments(bench) -> None:
 def _check_arguments(chk) -> None:
     from harness import check
 
-    chk.epilog = check.EPILOG
     _fmus(chk)
     check.add_arguments(chk)
-    chk.set_defaults(func=check.run)
+    chk.set_defaults(func=_check)
 
 
 def _study_arguments(study) -> None:
@@ -151,14 +234,14 @@ COMMANDS = {
 
 def parser(command: str | None = None) -> argparse.ArgumentParser:
     """The command line, with the arguments of ``command`` only (None: the overview)."""
-    p = argparse.ArgumentParser(prog="python -m harness", epilog=EPILOG,
+    p = argparse.ArgumentParser(prog="python -m harness", epilog=OVERVIEW,
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 description="Co-simulate the semi-active suspension FMUs "
                                             "(road, vehicle plant, controller) with a Gauss-Seidel master.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
     sub = p.add_subparsers(dest="command", required=True)
     for name, (help_text, arguments) in COMMANDS.items():
-        q = sub.add_parser(name, help=help_text, epilog=EPILOG,
+        q = sub.add_parser(name, help=help_text, description=help_text, epilog=EXAMPLES[name],
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         if name == command:
             arguments(q)

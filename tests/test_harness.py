@@ -209,7 +209,7 @@ def test_fmu_error_mid_run_names_fmu_call_and_time_and_frees_all(fmu_dir, closed
 def test_bad_parameter_from_the_command_line(fmu_dir, tmp_path, caplog, closed):
     argv = ["run", "--duration", "1.5", "--fmus", str(fmu_dir), "--out", str(tmp_path)]
     assert main([*argv, "--set", "plant.M_b=nan"]) == 1
-    assert "plant: fmi2ExitInitializationMode at t = 0 s returned error" in caplog.text
+    assert "plant: fmi2ExitInitializationMode at t = 0 s returned ok but the FMU logged 1 error:" in caplog.text
     assert "M_b = nan is not allowed: " in caplog.text      # the FMU's message; its range wording is the FMU's
     assert "plant" in closed and not (tmp_path / "metrics.json").exists()
     assert main(argv) == 0

@@ -64,15 +64,34 @@ def status_name(status: int) -> str:
 
 
 class FmuError(RuntimeError):
-    """An FMI call failed; the message names the FMU, the call, the variables and the time."""
+    """An FMI call failed; the message names the FMU, the call, the variables and the time.
+
+    Parameters
+    ----------
+    fmu, call : str
+        The instance name and the FMI function, e.g. "plant", "fmi2DoStep".
+    status : int
+        The status the call returned. A status of fmi2OK or fmi2Warning is a call the FMU
+        logged an error in (pythonfmu FMUs cannot return fmi2Error, docs/fmus.md): the
+        message then says so, "returned ok but the FMU logged 1 error:".
+    time : float, optional
+        The simulation time of the call.
+    variables : sequence of str
+        The variables of a get or set call.
+    messages : sequence of str
+        The FMU's log messages since the last error, as "[status] text".
+    """
 
     def __init__(self, fmu: str, call: str, status: int, time: float | None = None,
                  variables=(), messages=()):
         where = f" at t = {time:.6g} s" if time is not None else ""
         names = f" ({', '.join(variables)})" if variables else ""
         detail = "".join(f"\n  {m}" for m in messages)
-        super().__init__(f"{fmu}: {call}{names}{where} returned {status_name(status)}"
-                         f"{detail}")
+        outcome = f"returned {status_name(status)}"
+        if status in (0, 1):
+            errors = sum(m.startswith(("[error]", "[fatal]")) for m in messages)
+            outcome += f" but the FMU logged {errors} error{'s' if errors != 1 else ''}:"
+        super().__init__(f"{fmu}: {call}{names}{where} {outcome}{detail}")
         self.fmu, self.call, self.status, self.time = fmu, call, status, time
         self.messages = list(messages)
 
@@ -140,12 +159,19 @@ class Slave:
         return self._memory[0]
 
     def _log(self, status: int, message: bytes, instance: bytes | None = None) -> None:
+        """Keep one message of the FMU (`messages`, `journal`) and log it.
+
+        A message with status fmi2Error or fmi2Fatal is logged at DEBUG only: it is a
+        part of the `FmuError` its call raises (`check`, `_call`, `exit_initialization`
+        attach the messages since the last error), so it is printed once, with the
+        call. Warnings and discards are logged as WARNING, informational messages at DEBUG.
+        """
         label, text = status_name(status), message.decode(errors="replace")
         self.messages.append(f"[{label}] {text}")
         if self.journal is not None:
             who = instance.decode(errors="replace") if instance else "?"
             self.journal.append((status, f"[{label}] {who}: {text}"))
-        (log.warning if status > 0 else log.debug)("%s: %s", self.name, self.messages[-1])
+        (log.warning if status in (1, 2) else log.debug)("%s: %s", self.name, self.messages[-1])
 
     def vr(self, *names: str) -> list[int]:
         """Value references of the named variables (KeyError lists the known names)."""
@@ -231,15 +257,17 @@ class Slave:
     def exit_initialization(self) -> None:
         """Leave initialization; parameters the FMU refused raise `FmuError` here.
 
-        The project's pythonfmu FMUs cannot return fmi2Error (docs/fmus.md): they log the
-        refusal with status fmi2Error, which this call turns into the error it stands for.
+        The project's pythonfmu FMUs cannot return fmi2Error (docs/fmus.md): they return
+        fmi2OK and log the refusal with status fmi2Error, which this call raises with the
+        status returned, e.g. "plant: fmi2ExitInitializationMode at t = 0 s returned ok
+        but the FMU logged 1 error:" and the FMU's messages.
         """
         n = len(self.messages)
-        self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
+        status = self._call("fmi2ExitInitializationMode", self.fmu.exitInitializationMode)
         errors = [m for m in self.messages[n:] if m.startswith(("[error]", "[fatal]"))]
         if errors:
             self._reported = len(self.messages)
-            raise FmuError(self.name, "fmi2ExitInitializationMode", 3, self.time, (), errors)
+            raise FmuError(self.name, "fmi2ExitInitializationMode", status, self.time, (), errors)
 
     def set_start_values(self, values: dict) -> None:
         """Set parameters or inputs by name, each with the setter of its type.
