@@ -3,13 +3,30 @@
 Runs passive ("non control"), hinf_susp and hinf_nosusp on the coordinate and the
 antiphase road of ``scenarios/paper_*.toml`` and writes the figures, ``metrics.md`` and
 ``metrics.json``, each atomically and ``metrics.json`` last.
+
+Figures, named by the paper's figure numbers (its captions: Fig. 16 "Time history",
+Fig. 17 "Lissajous figure (Suspension velocity and damping force)", Fig. 18 "PSD values"):
+
+- ``fig16_time_histories.png``: a_z on the coordinate road, a_y on the antiphase road,
+  in the 2 s window `WINDOW` after the road's fade-in and the filters' start-up;
+  ``fig16_time_histories_full.png``: the same over the whole run.
+- ``fig17_lissajous.png``: front-left damper force F_d1 against stroke velocity v_s1, both
+  roads, in the same window.
+- ``fig18_psd.png``: PSDs of a_z (coordinate road) and a_y (antiphase road), a
+  two-resolution estimate (`psd_parameters`).
+
+Each is also written under its old name (`LEGACY_NAMES`), which the comparison study,
+its tests and docs/cosimulation.md read.
 """
 from __future__ import annotations
 
+import io
 import json
 import logging
+import math
 from pathlib import Path
 
+import numpy as np
 from matplotlib.figure import Figure      # no pyplot: PNGs through Agg, no display needed
 from scipy.signal import welch
 
@@ -24,9 +41,52 @@ log = logging.getLogger(__name__)
 ROADS = ("coordinate", "antiphase")
 LABELS = {"passive": "passive (non control)", "hinf_susp": "H∞ with susp. model",
           "hinf_nosusp": "H∞ without susp. model"}
-#: Welch segment: 4096 samples at 1 ms = 4.1 s, 0.24 Hz resolution.
+#: Line style per design, so that designs lying on top of each other stay visible: the
+#: later ones are drawn over the earlier ones with gaps (dashed, dotted).
+STYLES = {"passive": {"color": "black", "linestyle": "-", "lw": 1.1},
+          "hinf_susp": {"color": "tab:red", "linestyle": "--", "lw": 1.1},
+          "hinf_nosusp": {"color": "tab:blue", "linestyle": ":", "lw": 1.4}}
+#: The figures by paper figure number.
+FIGURES = {16: "fig16_time_histories.png", 17: "fig17_lissajous.png", 18: "fig18_psd.png"}
+FIG16_FULL = "fig16_time_histories_full.png"
+#: Old file names, still written (as copies) for the readers of the old names.
+LEGACY_NAMES = {FIGURES[16]: "time_histories.png", FIGURES[17]: "lissajous.png", FIGURES[18]: "psd.png"}
+#: The time window of Figs. 16 and 17 [s]: 2 s after the first T_SKIP s (road fade-in, filter start-up).
+WINDOW = (T_SKIP, T_SKIP + 2.0)
+
+#: PSD (Fig. 18), two resolutions joined at PSD_SPLIT_HZ. Below it: Hann segments of
+#: PSD_LOW_SEGMENT_S (or the whole record if shorter), zero-padded to a grid of
+#: PSD_LOW_BIN_HZ; above it: Welch with NPERSEG-sample segments (0.24 Hz at 1 ms), 50 % overlap.
+PSD_SPLIT_HZ = 2.0
+PSD_LOW_BIN_HZ = 0.05
+PSD_LOW_SEGMENT_S = 1.0 / PSD_LOW_BIN_HZ
 NPERSEG = 4096
-TABLE_KEYS = ("az_wk_rms", "ay_wd_rms", "az_rms", "ay_rms", "steps", "wall_time_s")
+PSD_BAND_HZ = (0.2, 50.0)
+
+#: The metrics table: key, label with unit, direction.
+METRICS = (("az_wk_rms", "Wk-weighted RMS of a_z [m/s²]", "vertical"),
+           ("ay_wd_rms", "Wd-weighted RMS of a_y [m/s²]", "lateral"),
+           ("az_rms", "RMS of a_z [m/s²]", "vertical"),
+           ("ay_rms", "RMS of a_y [m/s²]", "lateral"))
+RUN_FACTS = (("steps", "steps"), ("wall_time_s", "wall time [s]"))
+TABLE_KEYS = tuple(k for k, _, _ in METRICS) + tuple(k for k, _ in RUN_FACTS)
+#: The direction a road does not excite: its CoG acceleration cancels by symmetry.
+SYMMETRY_ZERO = {"coordinate": "lateral", "antiphase": "vertical"}
+#: ... and is shown as zero when below this fraction of the same metric on the other road.
+SYMMETRY_TOL = 1e-9
+ZERO_CELL = "0 (by symmetry)"
+#: Two controllers' RMS values are "equal" within this share of the passive value [%].
+SAME_TOL_PERCENT = 1.0
+#: Two controllers' histories "differ" (paper Sec. 4.2) when the RMS of their difference
+#: exceeds this share of the passive design's RMS [%]; below it there is "few difference".
+HISTORY_TOL_PERCENT = 5.0
+#: A PSD counts as reduced where its band mean is below this share of passive's (−1.5 dB);
+#: closer to passive it is "about equal".
+REDUCED_RATIO = 0.7
+#: PSD bands of the claims [Hz] (docs/results.md).
+BODY_BAND = (1.0, 1.5)       # body's vertical resonance
+HEAD_BAND = (4.0, 8.0)       # head's vertical resonance
+WD_BAND = (0.5, 2.0)         # the Wd plateau, where the lateral sensitivity is high
 
 
 def available_designs(fmu_dir) -> tuple[str, ...]:
@@ -49,58 +109,134 @@ def run_all(fmu_dir, duration: float, seed: int, progress: bool = False) -> dict
     return results
 
 
-def _time_histories(results, path: Path) -> None:
+# -- PSD ------------------------------------------------------------------------------------
+
+def psd_parameters(n: int, dt: float) -> dict:
+    """The two Welch estimates of Fig. 18 for a record of ``n`` samples at ``dt`` s.
+
+    Returns
+    -------
+    dict
+        ``split_hz``; below it ``low_nperseg`` (samples per Hann segment), ``low_nfft`` and
+        ``low_bin_hz`` = 1 / (low_nfft dt), the frequency grid (≤ PSD_LOW_BIN_HZ), and
+        ``low_segment_s`` = low_nperseg dt (whose inverse is the spectral resolution);
+        above it ``high_nperseg``, ``high_bin_hz``.
+    """
+    low = min(int(round(PSD_LOW_SEGMENT_S / dt)), n)
+    nfft = max(low, int(math.ceil(1.0 / (PSD_LOW_BIN_HZ * dt))))
+    high = min(NPERSEG, n)
+    return {"split_hz": PSD_SPLIT_HZ, "low_nperseg": low, "low_nfft": nfft,
+            "low_bin_hz": 1.0 / (nfft * dt), "low_segment_s": low * dt,
+            "high_nperseg": high, "high_bin_hz": 1.0 / (high * dt)}
+
+
+def psd(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Two-resolution PSD of ``x`` [unit²/Hz]: `psd_parameters`' fine estimate below
+    PSD_SPLIT_HZ, the 4096-sample Welch estimate from there on."""
+    p = psd_parameters(x.size, dt)
+    f_lo, p_lo = welch(x, fs=1.0 / dt, nperseg=p["low_nperseg"], nfft=p["low_nfft"])
+    f_hi, p_hi = welch(x, fs=1.0 / dt, nperseg=p["high_nperseg"])
+    lo, hi = f_lo < PSD_SPLIT_HZ, f_hi >= PSD_SPLIT_HZ
+    return np.concatenate([f_lo[lo], f_hi[hi]]), np.concatenate([p_lo[lo], p_hi[hi]])
+
+
+def _psd_of(r, name: str):
+    return psd(r[name][r.time >= T_SKIP], r.step)
+
+
+def _band_mean(f, p, band) -> float:
+    keep = (f >= band[0]) & (f <= band[1])
+    return float(np.mean(p[keep])) if keep.any() else math.nan
+
+
+# -- Figures --------------------------------------------------------------------------------
+
+def _plot(ax, x, y, design, **kw):
+    ax.plot(x, y, label=LABELS[design], **{**STYLES[design], **kw})
+
+
+def _window(duration: float) -> tuple[float, float]:
+    return WINDOW[0], min(WINDOW[1], duration)
+
+
+def _time_histories(results, full: bool) -> Figure:
     """Paper Fig. 16: a_z on the coordinate road, a_y on the antiphase road."""
-    fig = Figure(figsize=(9, 6), layout="tight")
+    fig = Figure(figsize=(10, 6.5), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
+    duration = float(next(iter(results[ROADS[0]].values())).time[-1])
+    t0, t1 = (0.0, duration) if full else _window(duration)
     for ax, road, name, label in ((axes[0], "coordinate", "plant.a_z", "vertical a_z"),
                                   (axes[1], "antiphase", "plant.a_y", "lateral a_y")):
         for design, r in results[road].items():
-            ax.plot(r.time, r[name], lw=0.7, label=LABELS[design])
-        ax.set(ylabel=f"{label} [m/s²]", title=f"{road} road")
+            keep = (r.time >= t0) & (r.time <= t1)
+            _plot(ax, r.time[keep], r[name][keep], design, lw=0.6 if full else STYLES[design]["lw"])
+        ax.set(ylabel=f"{label} [m/s²]", title=f"{road} road", xlim=(t0, t1))
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[1].set_xlabel("time [s]")
-    _save(fig, path)
+    fig.suptitle(f"Paper Fig. 16, time history: the whole run, 0–{duration:g} s (window of "
+                 f"{FIGURES[16]}: {WINDOW[0]:g}–{min(WINDOW[1], duration):g} s)" if full else
+                 f"Paper Fig. 16, time history: {t0:g}–{t1:g} s, after the road's fade-in and the "
+                 f"filters' start-up (whole run: {FIG16_FULL})", fontsize=10)
+    return fig
 
 
-def _lissajous(results, path: Path) -> None:
+def _lissajous(results) -> Figure:
     """Paper Fig. 17: front-left damper force F_d1 against stroke velocity v_s1."""
-    fig = Figure(figsize=(10, 4.5), layout="tight")
+    fig = Figure(figsize=(11, 5), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
+    duration = float(next(iter(results[ROADS[0]].values())).time[-1])
+    t0, t1 = _window(duration)
     for ax, road in zip(axes, ROADS):
         for design, r in results[road].items():
-            keep = r.time >= T_SKIP
-            ax.plot(r["plant.v_s1"][keep], r["plant.F_d1"][keep], lw=0.4, label=LABELS[design])
-        ax.set(xlabel="front suspension velocity v_s1 [m/s]", title=f"{road} road")
+            keep = (r.time >= t0) & (r.time <= t1)
+            _plot(ax, r["plant.v_s1"][keep], r["plant.F_d1"][keep], design, lw=0.8)
+        ax.set(xlabel="front-left suspension velocity v_s1 [m/s]", title=f"{road} road")
         ax.grid(True, alpha=0.3)
-    axes[0].set_ylabel("damper force F_d1 [N]")
+    axes[0].set_ylabel("front-left damper force F_d1 [N]")
     axes[0].legend(fontsize=8)
-    _save(fig, path)
+    fig.suptitle(f"Paper Fig. 17, Lissajous figure (suspension velocity and damping force): "
+                 f"{t0:g}–{t1:g} s", fontsize=10)
+    return fig
 
 
-def _psd(results, path: Path) -> None:
-    """Paper Fig. 18: Welch PSDs of a_z (coordinate road) and a_y (antiphase road)."""
-    fig = Figure(figsize=(10, 4.5), layout="tight")
+def _psd_figure(results) -> Figure:
+    """Paper Fig. 18: PSDs of a_z (coordinate road) and a_y (antiphase road)."""
+    fig = Figure(figsize=(11, 5), layout="constrained")
     axes = fig.subplots(1, 2)
+    r0 = next(iter(results[ROADS[0]].values()))
+    par = psd_parameters(int(np.count_nonzero(r0.time >= T_SKIP)), r0.step)
     for ax, road, name, label in ((axes[0], "coordinate", "plant.a_z", "a_z"),
                                   (axes[1], "antiphase", "plant.a_y", "a_y")):
         for design, r in results[road].items():
-            x = r[name][r.time >= T_SKIP]
-            f, p = welch(x, fs=1.0 / r.step, nperseg=min(NPERSEG, x.size))
-            band = (f >= 0.5) & (f <= 50.0)
-            ax.loglog(f[band], p[band], lw=0.9, label=LABELS[design])
-        ax.set(xlabel="frequency [Hz]", ylabel=f"PSD of {label} [(m/s²)²/Hz]", title=f"{road} road")
+            f, p = _psd_of(r, name)
+            band = (f >= PSD_BAND_HZ[0]) & (f <= PSD_BAND_HZ[1])
+            _plot(ax, f[band], p[band], design, lw=0.9)
+        ax.set(xscale="log", yscale="log", xlabel="frequency [Hz]",
+               ylabel=f"PSD of {label} [(m/s²)²/Hz]", title=f"{road} road")
+        ax.axvline(PSD_SPLIT_HZ, color="0.6", lw=0.6)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
-    _save(fig, path)
+    fig.suptitle(f"Paper Fig. 18, PSD values (after the first {T_SKIP:g} s). Below {PSD_SPLIT_HZ:g} Hz: "
+                 f"Hann segment of {par['low_segment_s']:g} s, grid {par['low_bin_hz']:.3g} Hz; "
+                 f"above (grey line): Welch, {par['high_nperseg']}-sample segments, "
+                 f"{par['high_bin_hz']:.3g} Hz", fontsize=9)
+    return fig
 
 
-def _save(fig: Figure, path: Path) -> None:
-    """The figure as a PNG, written atomically."""
+def _png(fig: Figure) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=120)
+    return buf.getvalue()
+
+
+def _save(data: bytes, path: Path) -> None:
+    """PNG bytes, written atomically."""
     with atomic_file(path, "wb") as f:
-        fig.savefig(f, format="png", dpi=120)
+        f.write(data)
 
+
+# -- Metrics --------------------------------------------------------------------------------
 
 def _checked(results) -> dict:
     """{road: {design: metrics}}, all finite.
@@ -122,19 +258,251 @@ def _checked(results) -> dict:
     return table
 
 
+def zero_by_symmetry(table: dict, road: str, design: str, key: str) -> bool:
+    """Whether ``table[road][design][key]`` is zero by symmetry: a metric of the direction
+    the road does not excite (`SYMMETRY_ZERO`) and below `SYMMETRY_TOL` times the same
+    metric of the same design on the other road (a real non-zero is never hidden)."""
+    direction = {k: d for k, _, d in METRICS}.get(key)
+    others = [table[o][design][key] for o in table if o != road and design in table[o]]
+    return (direction is not None and SYMMETRY_ZERO.get(road) == direction and bool(others)
+            and abs(table[road][design][key]) < SYMMETRY_TOL * max(others))
+
+
+def change_percent(table: dict, road: str, design: str, key: str) -> float | None:
+    """100 (value / passive − 1), or None for the passive design, a missing passive run
+    and a value zero by symmetry."""
+    if design == "passive" or "passive" not in table[road] or zero_by_symmetry(table, road, design, key):
+        return None
+    return 100.0 * (table[road][design][key] / table[road]["passive"][key] - 1.0)
+
+
+def _pct(x: float) -> str:
+    return f"{x:+.1f} %".replace("-", "−")
+
+
+def _value(v) -> str:
+    return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+
+#: The paper's claims (Sec. 4.2 and the conclusion), as in docs/results.md.
+CLAIMS = {
+    "C1": "Coordinate road (Figs. 16, 17): “few difference” between the two controllers in the "
+          "time history and the Lissajous figure",
+    "C2": "Coordinate road (Fig. 18): both controllers reduce the vibration below the non-controlled "
+          "one near the body's vertical resonance and the head's resonance",
+    "C3": "Antiphase road (Figs. 16, 17): the time histories and Lissajous figures differ",
+    "C4": "Antiphase road (Fig. 18): both controllers reduce a_y where the lateral sensitivity is "
+          "high, the one with the suspension model more",
+    "C5": "Conclusion: the proposed controller reduces both vertical vibration and lateral motion, "
+          "better than the controller without the suspension characteristic",
+}
+ANSWERS = {"coordinate": "C1, C2, C5 (vertical)", "antiphase": "C3, C4, C5 (lateral)"}
+
+
+def _difference_percent(results, road, name) -> float:
+    """RMS of the difference of ``name`` between the two H∞ designs, in % of the passive
+    design's RMS of ``name`` (after the first T_SKIP s)."""
+    rs = results[road]
+    keep = rs["passive"].time >= T_SKIP
+    diff = rs["hinf_susp"][name][keep] - rs["hinf_nosusp"][name][keep]
+    return 100.0 * float(np.sqrt(np.mean(diff ** 2)) / np.sqrt(np.mean(rs["passive"][name][keep] ** 2)))
+
+
+H_INF = ("hinf_susp", "hinf_nosusp")
+
+
+def _coordinate_claims(results, table) -> dict:
+    """C1 and C2."""
+    out, h, tol = {}, H_INF, SAME_TOL_PERCENT
+    # C1: the designs' Wk a_z and their a_z and F_d1 histories within tol % of passive.
+    c, a = table["coordinate"], {n: _difference_percent(results, "coordinate", n) for n in ("plant.a_z", "plant.F_d1")}
+    wk = 100.0 * abs(c["hinf_susp"]["az_wk_rms"] - c["hinf_nosusp"]["az_wk_rms"]) / c["passive"]["az_wk_rms"]
+    same = wk < tol and max(a.values()) < HISTORY_TOL_PERCENT
+    out["C1"] = {"values": {"az_wk_rms_difference_percent": wk, "az_history_difference_percent": a["plant.a_z"],
+                            "Fd1_history_difference_percent": a["plant.F_d1"]},
+                 "here": f"Wk a_z {c['hinf_susp']['az_wk_rms']:.4g} vs {c['hinf_nosusp']['az_wk_rms']:.4g} m/s² "
+                         f"({wk:.2g} % of passive apart); RMS difference of the a_z histories {a['plant.a_z']:.2g} %, "
+                         f"of F_d1 {a['plant.F_d1']:.2g} % of passive's RMS",
+                 "rule": f"reproduced if the Wk a_z values are within {tol:g} % of passive and the histories' "
+                         f"differences below {HISTORY_TOL_PERCENT:g} %, else not reproduced",
+                 "verdict": "reproduced" if same else "not reproduced"}
+
+    # C2: band-mean a_z PSD of both designs below passive's, in the body and the head band.
+    ratios = {}
+    p_pass = _psd_of(results["coordinate"]["passive"], "plant.a_z")
+    for d in h:
+        f, p = _psd_of(results["coordinate"][d], "plant.a_z")
+        ratios[d] = {band: _band_mean(f, p, rng) / _band_mean(*p_pass, rng)
+                     for band, rng in (("body", BODY_BAND), ("head", HEAD_BAND))}
+    ok = {band: all(ratios[d][band] < REDUCED_RATIO for d in h) for band in ("body", "head")}
+    out["C2"] = {"values": {f"{d}_{band}_psd_ratio": ratios[d][band] for d in h for band in ("body", "head")},
+                 "here": "band-mean a_z PSD / passive's: body resonance "
+                         f"{BODY_BAND[0]:g}–{BODY_BAND[1]:g} Hz {ratios['hinf_susp']['body']:.2f} (with) / "
+                         f"{ratios['hinf_nosusp']['body']:.2f} (without), head resonance "
+                         f"{HEAD_BAND[0]:g}–{HEAD_BAND[1]:g} Hz {ratios['hinf_susp']['head']:.2f} / "
+                         f"{ratios['hinf_nosusp']['head']:.2f}",
+                 "rule": f"reproduced if both designs' ratios are below {REDUCED_RATIO:g} (−1.5 dB) in both bands, "
+                         "partly reproduced if in one band, else not reproduced",
+                 "verdict": "reproduced" if all(ok.values()) else
+                            "partly reproduced" if any(ok.values()) else "not reproduced"}
+
+    return out
+
+
+def _antiphase_claims(results, rel) -> dict:
+    """C3 and C4."""
+    out, h = {}, H_INF
+    # C3: the designs' F_d1 (and a_y) histories differ by more than tol % of passive.
+    b = {n: _difference_percent(results, "antiphase", n) for n in ("plant.a_y", "plant.F_d1")}
+    out["C3"] = {"values": {"ay_history_difference_percent": b["plant.a_y"],
+                            "Fd1_history_difference_percent": b["plant.F_d1"]},
+                 "here": f"RMS difference of the two designs' a_y histories {b['plant.a_y']:.2g} %, "
+                         f"of F_d1 {b['plant.F_d1']:.2g} % of passive's RMS",
+                 "rule": f"reproduced if both differences exceed {HISTORY_TOL_PERCENT:g} % of passive, else not reproduced",
+                 "verdict": "reproduced" if min(b.values()) > HISTORY_TOL_PERCENT else "not reproduced"}
+
+    # C4: band-mean a_y PSD over the Wd plateau and Wd a_y: both below passive, with < without.
+    p_pass = _psd_of(results["antiphase"]["passive"], "plant.a_y")
+    wd = {d: _band_mean(*_psd_of(results["antiphase"][d], "plant.a_y"), WD_BAND) / _band_mean(*p_pass, WD_BAND)
+          for d in h}
+    ay = rel["antiphase"]["ay_wd_rms"]
+    lower = all(wd[d] < REDUCED_RATIO for d in h) and all(ay[d] < 0 for d in h)
+    more = wd["hinf_susp"] < wd["hinf_nosusp"] and ay["hinf_susp"] < ay["hinf_nosusp"]
+    out["C4"] = {"values": {f"{d}_wd_band_psd_ratio": wd[d] for d in h},
+                 "here": f"band-mean a_y PSD / passive's over the Wd plateau {WD_BAND[0]:g}–{WD_BAND[1]:g} Hz "
+                         f"{wd['hinf_susp']:.2f} (with) / {wd['hinf_nosusp']:.2f} (without); Wd a_y "
+                         f"{_pct(ay['hinf_susp'])} / {_pct(ay['hinf_nosusp'])}",
+                 "rule": f"reproduced if both are below passive in both measures (the PSD ratio below {REDUCED_RATIO:g}) "
+                         "and the design with the "
+                         "suspension model is lower in both; partly reproduced if only the first holds; "
+                         "else not reproduced",
+                 "verdict": "reproduced" if lower and more else "partly reproduced" if lower else "not reproduced"}
+
+    return out
+
+
+def _conclusion(rel) -> dict:
+    """C5."""
+    out, tol, ay = {}, SAME_TOL_PERCENT, rel["antiphase"]["ay_wd_rms"]
+    # C5: per direction, the proposed design below passive and below the general one by ≥ tol % of passive.
+    parts = {}
+    for direction, road, key in (("vertical vibration", "coordinate", "az_wk_rms"),
+                                 ("lateral motion", "antiphase", "ay_wd_rms")):
+        s, g = rel[road][key]["hinf_susp"], rel[road][key]["hinf_nosusp"]
+        parts[direction] = ("reproduced" if s < 0 and g - s >= tol else
+                            "equal" if s < 0 and abs(g - s) < tol else "not reproduced")
+    done = [k for k, v in parts.items() if v == "reproduced"]
+    equal = [k for k, v in parts.items() if v == "equal"]
+    if len(done) == 2:
+        verdict = "reproduced"
+    elif done:
+        verdict = f"reproduced for the {done[0]}; " + (
+            f"for the {equal[0]} the two controllers are equal" if equal else
+            f"not reproduced for the {next(k for k in parts if k not in done)}")
+    else:
+        verdict = "not reproduced"
+    wk_s, wk_g = rel["coordinate"]["az_wk_rms"].values()
+    out["C5"] = {"values": {},
+                 "here": f"vertical (Wk a_z): {_pct(wk_s)} (with) vs {_pct(wk_g)} (without); "
+                         f"lateral (Wd a_y): {_pct(ay['hinf_susp'])} vs {_pct(ay['hinf_nosusp'])}",
+                 "rule": f"per direction: reproduced if the design with the suspension model is below passive "
+                         f"and at least {tol:g} % of passive below the one without; equal if within {tol:g} %",
+                 "verdict": verdict}
+    return out
+
+
+def claims(results, table) -> dict:
+    """{claim id: {"claim", "here", "verdict", "rule", "values"}} from the runs (the
+    verdict words of docs/results.md)."""
+    if not all(set(DESIGNS) <= set(table.get(road, {})) for road in ROADS):
+        return {c: {"claim": text, "here": "only the passive design ran", "values": {}, "rule": "",
+                    "verdict": "not checkable (no HinfController.fmu: the H∞ designs did not run)"}
+                for c, text in CLAIMS.items()}
+    rel = {road: {key: {d: change_percent(table, road, d, key) for d in H_INF} for key, _, _ in METRICS}
+           for road in ROADS}
+    out = {**_coordinate_claims(results, table), **_antiphase_claims(results, rel), **_conclusion(rel)}
+
+    return {cid: {"claim": CLAIMS[cid], **out[cid]} for cid in CLAIMS}
+
+
 def _table(table: dict) -> str:
-    lines = ["| road | design | " + " | ".join(TABLE_KEYS) + " |",
-             "|---|---|" + "---:|" * len(TABLE_KEYS)]
+    head = ["road", "design"]
+    for _, label, _ in METRICS:
+        head += [label, "vs passive"]
+    head += [label for _, label in RUN_FACTS] + ["answers claim"]
+    lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 3) + "---|"]
     for road, by_design in table.items():
         for design, m in by_design.items():
-            cells = [f"{m[k]:.4g}" if isinstance(m[k], float) else str(m[k]) for k in TABLE_KEYS]
-            lines.append(f"| {road} | {design} | " + " | ".join(cells) + " |")
+            cells = [road, design]
+            for key, _, _ in METRICS:
+                cells.append(ZERO_CELL if zero_by_symmetry(table, road, design, key) else _value(m[key]))
+                pct = change_percent(table, road, design, key)
+                cells.append("" if pct is None else _pct(pct))
+            cells += [_value(m[k]) for k, _ in RUN_FACTS]
+            cells.append(f"baseline of {ANSWERS[road]}" if design == "passive" else ANSWERS[road])
+            lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
+def _claims_table(found: dict) -> str:
+    lines = ["| claim | paper | here | verdict | rule |", "|---|---|---|---|---|"]
+    lines += [f"| {cid} | {c['claim']} | {c['here']} | **{c['verdict']}** | {c['rule']} |"
+              for cid, c in found.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _markdown(table, found, results, duration, seed) -> str:
+    r0 = next(iter(results[ROADS[0]].values()))
+    par = psd_parameters(int(np.count_nonzero(r0.time >= T_SKIP)), r0.step)
+    return "\n".join([
+        f"# Paper Sec. 4.2: designs on both roads ({duration:g} s, seed {seed})", "",
+        f"ISO 2631-1 weighted (Wk vertical, Wd lateral) and plain RMS of the CoG accelerations a_z "
+        f"(vertical) and a_y (lateral) after the first {T_SKIP:g} s. “vs passive”: the change of each H∞ "
+        f"design against the passive design (non control) on the same road, 100 (value / passive − 1). "
+        f"“{ZERO_CELL}”: the road does not excite that direction — on the coordinate road (both tracks "
+        f"equal) a_y cancels, on the antiphase road (right = − left) a_z does — and the value is below "
+        f"{SYMMETRY_TOL:g} times the same metric of the same design on the other road, i.e. round-off "
+        f"(metrics.json keeps the computed value). Wall time: the whole run, this machine.", "",
+        _table(table),
+        "## The paper's claims", "",
+        "Verdicts as in docs/results.md (**reproduced**, **partly reproduced**, **not reproduced**, "
+        "**not checkable**), decided by the stated rule from this run. PSDs: as in Fig. 18 "
+        f"(below {par['split_hz']:g} Hz one Hann segment of {par['low_segment_s']:g} s on a "
+        f"{par['low_bin_hz']:.3g} Hz grid, above it {par['high_nperseg']}-sample Welch segments).", "",
+        _claims_table(found),
+        "## Figures", "",
+        f"- `{FIGURES[16]}`: paper Fig. 16 (time history), a_z on the coordinate road and a_y on the "
+        f"antiphase road, {WINDOW[0]:g}–{WINDOW[1]:g} s; `{FIG16_FULL}`: the whole run.",
+        f"- `{FIGURES[17]}`: paper Fig. 17 (Lissajous figure), front-left damper force F_d1 against "
+        f"suspension velocity v_s1, both roads, {WINDOW[0]:g}–{WINDOW[1]:g} s.",
+        f"- `{FIGURES[18]}`: paper Fig. 18 (PSD values) of a_z (coordinate road) and a_y (antiphase road).",
+        "- Line styles: passive solid black, H∞ with the suspension model dashed red, without it dotted blue.",
+        f"- Also written under the old names {', '.join(f'`{v}`' for v in LEGACY_NAMES.values())}.", ""])
+
+
+def _json(table, found, results) -> dict:
+    """metrics.json: {road: {design: metrics}} as `compare` returns it, plus per design
+    ``vs_passive_percent`` (H∞ designs), ``zero_by_symmetry`` (metric keys) and ``psd``
+    (`psd_parameters` of its Fig. 18 estimate), and on each road's passive entry
+    ``paper_claims``: {claim id: verdict}."""
+    doc = {}
+    for road, by_design in table.items():
+        for design, m in by_design.items():
+            r = results[road][design]
+            extra = {"zero_by_symmetry": [k for k, _, _ in METRICS if zero_by_symmetry(table, road, design, k)],
+                     "psd": psd_parameters(int(np.count_nonzero(r.time >= T_SKIP)), r.step)}
+            if design != "passive":
+                extra["vs_passive_percent"] = {k: change_percent(table, road, design, k) for k, _, _ in METRICS}
+            doc.setdefault(road, {})[design] = {**m, **extra}
+    for road in doc:
+        if "passive" in doc[road]:
+            doc[road]["passive"]["paper_claims"] = {c: v["verdict"] for c, v in found.items()}
+    return doc
+
+
 def compare(out_dir, fmu_dir, duration: float = 20.0, seed: int = 1, progress: bool = False) -> dict:
-    """Run the comparison and write ``time_histories.png`` (Fig. 16), ``lissajous.png``
-    (Fig. 17), ``psd.png`` (Fig. 18), ``metrics.md`` and ``metrics.json`` into ``out_dir``.
+    """Run the comparison and write the figures (`FIGURES`, `FIG16_FULL`, also under
+    `LEGACY_NAMES`), ``metrics.md`` and ``metrics.json`` into ``out_dir``.
 
     Every file is written atomically; ``metrics.json`` is removed before the others are
     replaced and written last, so it always belongs to the figures and table beside it.
@@ -147,15 +515,17 @@ def compare(out_dir, fmu_dir, duration: float = 20.0, seed: int = 1, progress: b
     out = output_dir(out_dir)           # a wrong directory fails before the runs
     results = run_all(fmu_dir, duration, seed, progress=progress)
     table = _checked(results)
+    found = claims(results, table)
     # metrics.json goes first and comes back last: while it exists, the files beside it are its run's.
     (out / "metrics.json").unlink(missing_ok=True)
-    _time_histories(results, out / "time_histories.png")
-    _lissajous(results, out / "lissajous.png")
-    _psd(results, out / "psd.png")
-    write_atomic(out / "metrics.md",
-                 f"# Paper Sec. 4.2: designs on both roads ({duration:g} s, seed {seed})\n\n"
-                 f"ISO 2631-1 weighted (Wk vertical, Wd lateral) and plain RMS of the CoG accelerations "
-                 f"after the first {T_SKIP:g} s [m/s²].\n\n" + _table(table))
-    write_atomic(out / "metrics.json", json.dumps(table, indent=2, allow_nan=False) + "\n")
+    pngs = {FIGURES[16]: _png(_time_histories(results, full=False)),
+            FIG16_FULL: _png(_time_histories(results, full=True)),
+            FIGURES[17]: _png(_lissajous(results)),
+            FIGURES[18]: _png(_psd_figure(results))}
+    for name, data in pngs.items():
+        _save(data, out / name)
+        if name in LEGACY_NAMES:
+            _save(data, out / LEGACY_NAMES[name])
+    write_atomic(out / "metrics.md", _markdown(table, found, results, duration, seed))
+    write_atomic(out / "metrics.json", json.dumps(_json(table, found, results), indent=2, allow_nan=False) + "\n")
     return table
-
