@@ -38,6 +38,8 @@ examples:
 examples:
   python -m harness compare --out results --duration 20
   python -m harness compare --out /tmp/compare --duration 5 --seed 2 --fmus /tmp/fmus
+  python -m harness compare --out /tmp/stiff --set plant.K_f=30000 --duration 5
+  python -m harness compare my_scenario.toml --out /tmp/mine
 """,
     "bench": """\
 examples:
@@ -118,8 +120,8 @@ def _run(args) -> int:
     with _output_kept_only_if_written(args.out):
         output_dir(args.out)            # a wrong --out fails now, not after the simulation
         result = runner.run(scenario, fmus, progress=True, scheme=args.scheme)
-        values = runner.write_outputs(result, scenario, args.out)
-    print(f"{args.out}/timeseries.csv, {args.out}/metrics.json")
+        values = runner.write_outputs(result, scenario, args.out, fmus, args.scheme)
+    print(f"{args.out}/scenario.toml, {args.out}/timeseries.csv, {args.out}/metrics.json")
     print(json.dumps({k: values[k] for k in ("az_wk_rms", "ay_wd_rms", "az_rms", "ay_rms",
                                              "steps", "wall_time_s")}, indent=2))
     return 0
@@ -127,10 +129,13 @@ def _run(args) -> int:
 
 def _compare(args) -> int:
     from harness.compare import compare
+    from harness.definition.scenario import parse_override
 
+    overrides = dict(parse_override(text) for text in args.set)
     fmus = fmu_directory(args.fmus)
     with _output_kept_only_if_written(args.out):
-        compare(args.out, fmus, args.duration, args.seed, progress=True)
+        compare(args.out, fmus, args.duration, args.seed, progress=True, scenario=args.scenario,
+                overrides=overrides)
     print((Path(args.out) / "metrics.md").read_text())
     return 0
 
@@ -194,8 +199,14 @@ def _run_arguments(run) -> None:
 def _compare_arguments(cmp) -> None:
     cmp.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory")
     _fmus(cmp)
-    cmp.add_argument("--duration", type=float, default=20.0, metavar="S", help="simulated time [s] (20)")
-    cmp.add_argument("--seed", type=int, default=1, metavar="N", help="road seed (1)")
+    cmp.add_argument("scenario", nargs="?", type=Path, metavar="SCENARIO.toml",
+                     help="scenario every run starts from, its road.phase and design set per run "
+                          "(default: scenarios/paper_{coordinate,antiphase}.toml)")
+    cmp.add_argument("--duration", type=float, metavar="S", help="simulated time [s] (the scenario's: 20)")
+    cmp.add_argument("--seed", type=int, metavar="N", help="road seed (the scenario's: 1)")
+    cmp.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                     help="set a scenario key in every run, e.g. plant.K_f=30000 (repeatable; as run --set; "
+                          "not design or road.phase, which compare sets)")
     cmp.set_defaults(func=_compare)
 
 

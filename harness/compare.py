@@ -33,6 +33,7 @@ from scipy.signal import welch
 from harness import runner
 from harness.paths import SCENARIOS_DIR
 from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
+from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
 from semiactive.domain import DESIGNS
 from harness.engine.files import atomic_file, output_dir, write_atomic
@@ -97,16 +98,70 @@ def available_designs(fmu_dir) -> tuple[str, ...]:
     return ("passive",)
 
 
-def run_all(fmu_dir, duration: float, seed: int, progress: bool = False) -> dict:
-    """{road: {design: Result}} for the paper's scenarios, every available design."""
-    designs, results = available_designs(fmu_dir), {}
+#: The scenario keys compare sets on each run itself: refused in its overrides.
+SETS = ("design", "road.phase")
+#: The signals the figures and claims read besides the metrics' (recorded if a scenario
+#: does not record everything).
+FIGURE_SIGNALS = ("plant.a_z", "plant.a_y", "plant.v_s1", "plant.F_d1")
+#: The folder of an output directory with the scenarios compare ran, one file per run.
+INPUTS_DIR = "scenarios"
+
+
+def scenarios(fmu_dir, duration: float | None = 20.0, seed: int | None = 1, scenario=None,
+              overrides: dict | None = None) -> dict:
+    """{road: {design: Scenario}}: the runs of the comparison, every available design on
+    both roads, from the paper's scenarios (``scenarios/paper_{road}.toml``) or, with
+    ``scenario`` (a file), from that one with its ``road.phase`` set per road. ``overrides``
+    (dotted keys, as ``run --set``) apply to every run, then ``duration`` and the road seed
+    where not None.
+
+    Raises
+    ------
+    ConfigError
+        If ``overrides`` sets a key of `SETS` (compare sets it itself), or a value is not allowed.
+    """
+    overrides = dict(overrides or {})
+    for key in overrides:
+        if key in SETS:
+            raise ConfigError("command line", key, "compare sets it itself: every design runs on both roads",
+                              f"any scenario key but {', '.join(SETS)}")
+    fixed = {**({} if duration is None else {"duration": duration}), **({} if seed is None else {"road.seed": seed})}
+    designs, runs = available_designs(fmu_dir), {}
     for road in ROADS:
-        base = Scenario.load(SCENARIOS_DIR / f"paper_{road}.toml")
+        base = Scenario.load(scenario if scenario is not None else SCENARIOS_DIR / f"paper_{road}.toml")
+        phase = {"road.phase": road} if scenario is not None else {}
         for design in designs:
-            scenario = base.with_overrides({"design": design, "duration": duration, "road.seed": seed})
+            s = base.with_overrides({**overrides, **phase, "design": design, **fixed})
+            if s.record != "all" and not set(FIGURE_SIGNALS) <= set(s.record):
+                s = s.with_overrides({"record.variables": list(dict.fromkeys((*s.record, *FIGURE_SIGNALS)))})
+            runs.setdefault(road, {})[design] = s
+    return runs
+
+
+def run_all(fmu_dir, duration: float | None = 20.0, seed: int | None = 1, progress: bool = False,
+            runs: dict | None = None) -> dict:
+    """{road: {design: Result}} for `scenarios` (or ``runs``, as it gives them)."""
+    runs = scenarios(fmu_dir, duration, seed) if runs is None else runs
+    results = {}
+    for road, by_design in runs.items():
+        for design, scenario in by_design.items():
             log.info("running %s on the %s road", design, road)
             results.setdefault(road, {})[design] = runner.run(scenario, fmu_dir, progress)
     return results
+
+
+def write_inputs(out: Path, runs: dict, fmu_dir) -> None:
+    """The scenarios of ``runs`` as ``INPUTS_DIR/{road}_{design}.toml`` (`harness.runner.write_inputs`,
+    each runnable by ``python -m harness run``); an old file of a run not made is removed."""
+    folder = out / INPUTS_DIR
+    names = set()
+    for road, by_design in runs.items():
+        for design, scenario in by_design.items():
+            names.add(f"{road}_{design}.toml")
+            runner.write_inputs(folder / f"{road}_{design}.toml", scenario, runner.start_values(scenario, fmu_dir))
+    for old in folder.glob("*.toml"):
+        if old.name not in names:
+            old.unlink()
 
 
 # -- PSD ------------------------------------------------------------------------------------
@@ -500,12 +555,16 @@ def _json(table, found, results) -> dict:
     return doc
 
 
-def compare(out_dir, fmu_dir, duration: float = 20.0, seed: int = 1, progress: bool = False) -> dict:
-    """Run the comparison and write the figures (`FIGURES`, `FIG16_FULL`, also under
-    `LEGACY_NAMES`), ``metrics.md`` and ``metrics.json`` into ``out_dir``.
+def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 1, progress: bool = False, *,
+            scenario=None, overrides: dict | None = None) -> dict:
+    """Run the comparison (`scenarios`: ``duration``, ``seed``, ``scenario`` and ``overrides``
+    as there) and write the scenarios it ran (`write_inputs`), the figures (`FIGURES`,
+    `FIG16_FULL`, also under `LEGACY_NAMES`), ``metrics.md`` and ``metrics.json`` into
+    ``out_dir``.
 
     Every file is written atomically; ``metrics.json`` is removed before the others are
-    replaced and written last, so it always belongs to the figures and table beside it.
+    replaced and written last, so it always belongs to the scenarios, figures and table
+    beside it.
 
     Returns
     -------
@@ -513,11 +572,14 @@ def compare(out_dir, fmu_dir, duration: float = 20.0, seed: int = 1, progress: b
         {road: {design: metrics}}.
     """
     out = output_dir(out_dir)           # a wrong directory fails before the runs
-    results = run_all(fmu_dir, duration, seed, progress=progress)
+    runs = scenarios(fmu_dir, duration, seed, scenario, overrides)
+    first = next(iter(next(iter(runs.values())).values()))
+    results = run_all(fmu_dir, progress=progress, runs=runs)
     table = _checked(results)
     found = claims(results, table)
     # metrics.json goes first and comes back last: while it exists, the files beside it are its run's.
     (out / "metrics.json").unlink(missing_ok=True)
+    write_inputs(out, runs, fmu_dir)
     pngs = {FIGURES[16]: _png(_time_histories(results, full=False)),
             FIG16_FULL: _png(_time_histories(results, full=True)),
             FIGURES[17]: _png(_lissajous(results)),
@@ -526,6 +588,6 @@ def compare(out_dir, fmu_dir, duration: float = 20.0, seed: int = 1, progress: b
         _save(data, out / name)
         if name in LEGACY_NAMES:
             _save(data, out / LEGACY_NAMES[name])
-    write_atomic(out / "metrics.md", _markdown(table, found, results, duration, seed))
+    write_atomic(out / "metrics.md", _markdown(table, found, results, first.duration, first.road.seed))
     write_atomic(out / "metrics.json", json.dumps(_json(table, found, results), indent=2, allow_nan=False) + "\n")
     return table

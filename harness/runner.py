@@ -6,6 +6,7 @@ import json
 import logging
 import math
 import tempfile
+import tomllib
 import time as clock
 import zipfile
 from dataclasses import replace
@@ -15,7 +16,7 @@ import numpy as np
 from fmpy import read_model_description
 
 
-from harness.definition.config import ConfigError
+from harness.definition.config import ConfigError, toml_text
 from harness.engine.master import simulate, step_count
 from harness.engine.results import METRIC_SIGNALS, Result, finite_metrics, write_csv
 from harness import structure
@@ -47,7 +48,12 @@ def resolve_system(scenario: Scenario, fmu_dir) -> System:
 
 
 def _record(scenario: Scenario):
-    return "all" if scenario.record == "all" else tuple(dict.fromkeys((*scenario.record, *METRIC_SIGNALS)))
+    """What the master records: everything for ``"all"`` and for the default recording (the
+    result then has every variable, its output files `DEFAULT_RECORD`), else the scenario's
+    variables and the metrics' signals."""
+    if scenario.record == "all" or scenario.record_default:
+        return "all"
+    return tuple(dict.fromkeys((*scenario.record, *METRIC_SIGNALS)))
 
 
 def _recorder_columns(scenario: Scenario, system: System, directory) -> int:
@@ -174,13 +180,47 @@ def reference(scenario: Scenario, fmu_dir=None, scheme: str = "gauss-seidel") ->
                         "step_cpu_s": cpu_done - cpu_loop})
 
 
-def write_outputs(result: Result, scenario: Scenario, out_dir) -> dict:
-    """Write ``timeseries.csv`` (the scenario's recorded variables, every ``record.every``-th
-    row) and ``metrics.json`` into ``out_dir``; returns the metrics.
+def start_values(scenario: Scenario, fmu_dir, scheme: str | None = None) -> dict[str, dict]:
+    """The start values by component that `run` sets for the scenario (on the system it
+    runs, see `resolve_system`)."""
+    with _system_and_fmus(scenario, fmu_dir) as (system, _):
+        return scenario.parameters(system)
+
+
+#: The recorded scenario of an output folder (`write_outputs`).
+INPUTS_FILE = "scenario.toml"
+#: Header of a recorded scenario file (`write_inputs`).
+_INPUTS_HEADER = ("# The resolved scenario of this run: every key after the scenario file and all overrides,\n"
+                  "# and in [parameters] the start values set on each component (checked when run again).\n"
+                  "# Reproduce the run (in this folder): python -m harness run {name}{options} --out DIR\n")
+
+
+def inputs_text(name: str, scenario: Scenario, parameters: dict | None = None, scheme: str | None = None) -> str:
+    """The resolved scenario (`Scenario.resolved`) as the TOML of a file ``name``:
+    ``python -m harness run NAME`` (with ``--scheme`` if given, not a scenario key) runs
+    it again, bit for bit."""
+    options = f" --scheme {scheme}" if scheme else ""
+    return _INPUTS_HEADER.format(name=name, options=options) + toml_text(scenario.resolved(parameters))
+
+
+def write_inputs(path, scenario: Scenario, parameters: dict | None = None, scheme: str | None = None) -> None:
+    """Write `inputs_text` to ``path``, atomically."""
+    path = Path(path)
+    write_atomic(path, inputs_text(path.name, scenario, parameters, scheme))
+
+
+def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None, scheme: str | None = None) -> dict:
+    """Write ``scenario.toml`` (`write_inputs`: the resolved scenario, with the start values
+    if ``fmu_dir`` is given), ``timeseries.csv`` (the scenario's recorded variables, every
+    ``record.every``-th row) and ``metrics.json`` into ``out_dir``; returns the metrics.
+    ``scheme``, the coupling scheme given to `run` if any, is named in its header. The
+    labels of the metrics (``design``, ``road``, ``scenario``) are those of the recorded
+    scenario: its design, road phase and file name (``scenario_source``: where the
+    scenario was read from).
 
     Each file is written atomically, the metrics last and with the SHA-256 of the CSV
     (``timeseries_sha256``); an old ``metrics.json`` is removed once the new CSV is
-    complete, right before it replaces the old. So a ``metrics.json`` always describes
+    complete, right before the new ``scenario.toml`` and then the CSV replace the old. So a ``metrics.json`` always describes
     the ``timeseries.csv`` beside it, and a run killed while writing leaves the old pair,
     the new pair, or a whole CSV without metrics -- never a cut-off CSV.
 
@@ -191,12 +231,25 @@ def write_outputs(result: Result, scenario: Scenario, out_dir) -> dict:
     OutputError
         If ``out_dir`` is not a writable directory.
     """
-    values = {**finite_metrics(result), "design": scenario.design, "road": scenario.road.phase,
-              "scenario": scenario.source}
+    metrics = finite_metrics(result)
     out = output_dir(out_dir)
-    names = result.names if scenario.record == "all" else scenario.record
+    if scenario.record == "all":
+        names = result.names
+    elif scenario.record_default:       # the default's signals the result has (all, from a run)
+        names = tuple(name for name in scenario.record if name in result.names)
+    else:
+        names = scenario.record
     metrics_file = out / "metrics.json"
+    text = inputs_text(INPUTS_FILE, scenario, None if fmu_dir is None else start_values(scenario, fmu_dir), scheme)
+    recorded = Scenario.from_data(tomllib.loads(text), INPUTS_FILE)
+
+    def before_replace():           # the old metrics go, then the new inputs come, then the CSV
+        metrics_file.unlink(missing_ok=True)
+        write_atomic(out / INPUTS_FILE, text)
+
+    values = {**metrics, "design": recorded.design, "road": recorded.road.phase, "scenario": INPUTS_FILE,
+              "scenario_source": scenario.source}
     values["timeseries_sha256"] = write_csv(out / "timeseries.csv", result.select(names), scenario.every,
-                                            before_replace=lambda: metrics_file.unlink(missing_ok=True))
+                                            before_replace=before_replace)
     write_atomic(metrics_file, json.dumps(values, indent=2, allow_nan=False) + "\n")
     return values

@@ -143,10 +143,12 @@ def test_a_write_killed_midway_leaves_a_whole_csv_and_no_stale_metrics(tmp_path,
 
 def test_a_killed_harness_run_never_leaves_a_cut_off_csv(fmu_dir, tmp_path):
     out = tmp_path / "run"
-    base = [sys.executable, "-m", "harness", "run", "--fmus", str(fmu_dir), "--out", str(out)]
+    base = [sys.executable, "-m", "harness", "run", "--fmus", str(fmu_dir), "--out", str(out),
+            "--set", 'record.variables="all"']
     subprocess.run([*base, "--duration", "2"], cwd=ROOT, env=ENV, check=True, capture_output=True)
     old, before = (out / "timeseries.csv").read_bytes(), (out / "timeseries.csv").stat()
-    # 30 s of every variable: a CSV of about 40 MB, a second or more of writing.
+    # 30 s of every variable (not the default recording's four): a CSV of about 40 MB, a
+    # second or more of writing.
     child = subprocess.Popen([*base, "--duration", "30"], cwd=ROOT, env=ENV,
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 

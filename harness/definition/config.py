@@ -116,3 +116,82 @@ class Table:
 
     def array(self, key: str, default=None, what: str = "an array") -> list:
         return self._get(key, default, list, what)
+
+
+def toml_text(data: dict) -> str:
+    """``data`` as TOML that `tomllib` reads back to an equal dict: tables (nested dicts),
+    arrays of tables (lists of dicts), strings, integers, floats (``repr``, so they read
+    back to the same double; nan and inf as TOML's), booleans and arrays of these scalars.
+
+    Raises
+    ------
+    TypeError
+        For another value type (None, dates, mixed arrays of tables and scalars), naming
+        the key.
+    """
+    lines: list[str] = []
+    _toml_table(data, (), lines)
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _toml_key(key) -> str:
+    if not isinstance(key, str):
+        raise TypeError(f"TOML key {key!r} is not a string")
+    if key and all(c.isascii() and (c.isalnum() or c in "_-") for c in key):
+        return key
+    return _toml_string(key)
+
+
+def _toml_string(text: str) -> str:
+    escapes = {'"': '\\"', "\\": "\\\\", "\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}
+    out = []
+    for c in text:
+        if c in escapes:
+            out.append(escapes[c])
+        elif ord(c) < 0x20 or ord(c) == 0x7F:
+            out.append(f"\\u{ord(c):04X}")
+        else:
+            out.append(c)
+    return '"' + "".join(out) + '"'
+
+
+def _toml_value(value, where: str) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return _toml_string(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v, f"{where}[{i}]") for i, v in enumerate(value)) + "]"
+    raise TypeError(f"{where}: {value!r} ({type(value).__name__}) has no TOML form here")
+
+
+def _is_table_array(value) -> bool:
+    return isinstance(value, (list, tuple)) and bool(value) and all(isinstance(v, dict) for v in value)
+
+
+def _toml_table(data: dict, path: tuple, lines: list[str]) -> None:
+    where = ".".join(path) or "(top)"
+    simple = {k: v for k, v in data.items() if not isinstance(v, dict) and not _is_table_array(v)}
+    for key, value in simple.items():
+        if isinstance(value, (list, tuple)) and any(isinstance(v, dict) for v in value):
+            raise TypeError(f"{where}.{key}: an array of tables and other values has no TOML form here")
+        lines.append(f"{_toml_key(key)} = {_toml_value(value, f'{where}.{key}')}")
+    for key, value in data.items():
+        if key in simple:
+            continue
+        name = ".".join(_toml_key(k) for k in (*path, key))
+        if isinstance(value, dict):
+            lines += ["", f"[{name}]"]
+            _toml_table(value, (*path, key), lines)
+        else:
+            for item in value:
+                lines += ["", f"[[{name}]]"]
+                _toml_table(item, (*path, key), lines)

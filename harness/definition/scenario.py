@@ -21,7 +21,7 @@ from harness.definition.config import ConfigError, Table, read_toml
 from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, start_values
 from harness.definition.systems import available_systems, is_structure_file
 from harness.engine.master import Event
-from harness.engine.results import T_SKIP
+from harness.engine.results import METRIC_SIGNALS, T_SKIP
 from harness.engine.system import System, split
 
 #: Largest road seed: the Road FMU's ``seed`` is an fmi2Integer (32-bit signed), which
@@ -29,10 +29,15 @@ from harness.engine.system import System, split
 #: run different roads.
 SEED_MAX = 2 ** 31 - 1
 _TOP = ("description", "system", "design", "speed", "duration", "step", "road", "plant",
-        "controller", "record", "events")
+        "controller", "record", "events", "parameters")
 _ROAD = ("phase", "class", "seed", "fade_in")
 _RECORD = ("variables", "every")
 _EVENT = ("time", "variable", "value")
+#: What a scenario without ``[record] variables`` records in its output files: the
+#: signals of the metrics (`METRIC_SIGNALS`) and of harness.compare's figures and claims
+#: (the damper force and stroke velocity of the front-left corner, Fig. 17).
+#: ``variables = "all"`` records every input and output of the FMUs.
+DEFAULT_RECORD = (*METRIC_SIGNALS, "plant.v_s1", "plant.F_d1")
 
 
 #: The reader of system structure files: ``reader(path)`` gives the scenario data of the
@@ -91,9 +96,15 @@ class Scenario:
     road: Road = Road()
     plant: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)
-    record: str | tuple[str, ...] = "all"
+    record: str | tuple[str, ...] = DEFAULT_RECORD
+    #: No ``[record] variables`` was given: the output files hold `DEFAULT_RECORD`, while
+    #: `harness.runner.run` still returns every variable (for the callers that read others).
+    record_default: bool = True
     every: int = 1                # write every n-th recorded row to the CSV
     events: tuple[Event, ...] = ()
+    #: ``[parameters]`` of a recorded scenario (`resolved`): the start values by component
+    #: its run set, checked by `parameters` (empty: nothing to check).
+    recorded: dict = field(default_factory=dict, repr=False)
 
     @classmethod
     def load(cls, path) -> "Scenario":
@@ -123,7 +134,7 @@ class Scenario:
         record = top.table("record")
         record.only(_RECORD)
 
-        variables = record.data.get("variables", "all")
+        variables = record.data.get("variables", list(DEFAULT_RECORD))
         if not (variables == "all" or isinstance(variables, list) and variables
                 and all(isinstance(v, str) and all(split(v)) for v in variables)):
             raise record.error("variables", f"{variables!r} is not allowed",
@@ -158,9 +169,30 @@ class Scenario:
                           else plant.number(name, finite=False)) for name in plant.data},
             controller={name: controller.number(name, finite=False) for name in controller.data},
             record=variables if variables == "all" else tuple(variables),
+            record_default="variables" not in record.data,
             every=record.integer("every", cls.every, minimum=1),
             events=tuple(events),
+            recorded=_recorded(top),
         )
+
+    def resolved(self, parameters: dict | None = None) -> dict:
+        """Every key of the scenario as it runs, after its file and all overrides (the
+        content of the ``scenario.toml`` of an output folder, `harness.definition.config.toml_text`);
+        with ``parameters`` (`parameters`: the start values by component) as its
+        ``[parameters]`` table, which `parameters` checks when the file is run again.
+        `from_data` of it gives the same scenario."""
+        data = {"description": self.description, "system": self.system, "design": self.design,
+                "speed": self.speed, "duration": self.duration, "step": self.step,
+                "road": {"phase": self.road.phase, "class": self.road.road_class, "seed": self.road.seed,
+                         "fade_in": self.road.fade_in},
+                "plant": dict(self.plant), "controller": dict(self.controller),
+                "record": {"variables": self.record if self.record == "all" else list(self.record),
+                           "every": self.every}}
+        if self.events:
+            data["events"] = [{"time": e.time, "variable": e.variable, "value": e.value} for e in self.events]
+        if parameters is not None:
+            data["parameters"] = {name: dict(values) for name, values in parameters.items()}
+        return data
 
     def with_overrides(self, overrides: dict) -> "Scenario":
         """The scenario with dotted keys replaced, e.g. ``{"road.phase": "antiphase"}``.
@@ -168,6 +200,7 @@ class Scenario:
         Errors name the command line as their source.
         """
         data = copy.deepcopy(self.data)
+        data.pop("parameters", None)        # the recorded start values of the unchanged scenario
         for key, value in overrides.items():
             *tables, name = key.split(".")
             target = data
@@ -191,11 +224,15 @@ class Scenario:
         and passive damping are the plant's, so the components cannot disagree. Without
         a controller component the plant's commands c_cmd1..4 hold the passive damping.
 
+        A recorded scenario (one with ``[parameters]``, `resolved`) must give the start
+        values it records: a changed default or system would not reproduce its run.
+
         Raises
         ------
         ConfigError
             If the design needs a controller that ``system`` does not have, or ``system``
-            has a component other than these three.
+            has a component other than these three, or the start values differ from the
+            recorded ``[parameters]`` (naming the first that differs).
         """
         p = self.plant_params()
         values = start_values(self, p, system.names)
@@ -206,7 +243,46 @@ class Scenario:
         if "controller" not in system.names and self.design != "passive":
             raise ConfigError(self.source, "design", f"{self.design!r} needs a controller, "
                               f"which system {system.name!r} does not have", "passive")
-        return {name: values[name] for name in system.names}
+        values = {name: values[name] for name in system.names}
+        if self.recorded:
+            _check_recorded(self.source, self.recorded, values)
+        return values
+
+
+def _recorded(top: Table) -> dict:
+    """The ``[parameters]`` table: {component: {variable: scalar}}."""
+    table = top.table("parameters")
+    out = {}
+    for name in table.data:
+        component = table.table(name)
+        for variable, value in component.data.items():
+            if not isinstance(value, (bool, int, float, str)):
+                raise component.error(variable, f"{value!r} has the wrong type", "a number, string or boolean")
+        out[name] = dict(component.data)
+    return out
+
+
+def _same(a, b) -> bool:
+    """Equal values of the same type (nan equal to nan: a recorded nan reproduces)."""
+    if type(a) is not type(b):
+        return False
+    return a == b or isinstance(a, float) and a != a and b != b
+
+
+def _check_recorded(source: str, recorded: dict, values: dict) -> None:
+    allowed = ("the recorded start values (the scenario's file gives other values now: a changed "
+               "default or system; remove [parameters] to run it with today's)")
+    for name in sorted(set(recorded) | set(values)):
+        mine, theirs = recorded.get(name), values.get(name)
+        if mine is None or theirs is None:
+            problem = ("recorded, but the system has no such component" if theirs is None
+                       else "not recorded, but the system has this component")
+            raise ConfigError(source, f"parameters.{name}", problem, allowed)
+        for variable in sorted(set(mine) | set(theirs)):
+            if variable not in mine or variable not in theirs or not _same(mine[variable], theirs[variable]):
+                raise ConfigError(source, f"parameters.{name}.{variable}",
+                                  f"recorded {mine.get(variable, '(none)')!r}, the scenario gives "
+                                  f"{theirs.get(variable, '(none)')!r}", allowed)
 
 
 def _system(top: Table) -> str:

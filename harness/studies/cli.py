@@ -16,6 +16,7 @@ Command line::
     python -m harness.studies kw2 --out out/kw2 --quick --workers 2
     python -m harness.studies damping --out out/damping --scheduler tcp://10.0.0.5:8786
     python -m harness.studies throughput --out out/throughput --doc docs/performance.md
+    python -m harness.studies damping --out out/stiff --quick --set plant.K_f=30000
 """
 from __future__ import annotations
 
@@ -30,13 +31,26 @@ from harness.studies.damping import Damping
 from harness.studies.execute import dask_client
 from harness.studies.frequency_response import FrequencyResponse
 from harness.studies.kw2 import Kw2
-from harness.studies.study import run_study
+from harness.studies.study import overriding, run_study
 from harness.studies.throughput import throughput, throughput_markdown, update_section
 
 #: The studies by command-line name.
 STUDIES = {s.name: s for s in (FrequencyResponse, Damping, Kw2, Comparison)}
 #: The FMUs each command needs in --fmus (a study not named: road and plant).
 _NEEDED = {"frequency-response": (), "comparison": ("Road.fmu", "VehiclePlant.fmu", "HinfController.fmu")}
+
+
+#: The options of throughput only: (type, default, help); their argparse default is None,
+#: so that one given to another study is seen and refused.
+THROUGHPUT_OPTIONS = {
+    "--runs": (int, 24, "runs per batch"),
+    "--repeats": (int, 3, "batches per cluster size"),
+    "--duration": (float, 10.0, "s per run"),
+    "--doc": (Path, None, 'write the "Studies on Dask" section of FILE (e.g. docs/performance.md)'),
+}
+#: The options throughput does not take (it runs its own local clusters and runs).
+NOT_THROUGHPUT = {"--quick": "quick", "--scheduler": "scheduler", "--workers": "workers",
+                  "--retry-failed": "retry_failed", "--scenario": "scenario", "--set": "set"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,36 +70,85 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--retry-failed", action="store_true",
                         help="run again the runs stored as failed (default: keep their failure)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    runs = parser.add_argument_group("the runs of damping and kw2")
+    runs.add_argument("--scenario", type=Path, metavar="FILE",
+                      help="scenario file whose keys are set in every run (not the keys the study sweeps)")
+    runs.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                      help="set a scenario key in every run, e.g. plant.K_f=30000 (repeatable; as run --set; "
+                           "not the keys the study sweeps, e.g. plant.C_f and plant.C_r of damping)")
     options = parser.add_argument_group("throughput")
-    options.add_argument("--runs", type=int, default=24, help="runs per batch (default 24)")
-    options.add_argument("--repeats", type=int, default=3, help="batches per cluster size (default 3)")
-    options.add_argument("--duration", type=float, default=10.0, help="s per run (default 10)")
-    options.add_argument("--doc", type=Path, metavar="FILE",
-                         help='write the "Studies on Dask" section of FILE (e.g. docs/performance.md)')
+    for flag, (kind, default, text) in THROUGHPUT_OPTIONS.items():
+        options.add_argument(flag, type=kind, metavar="FILE" if kind is Path else None,
+                             help=text + (f" (default {default:g})" if default is not None else ""))
+
+
+def _dest(flag: str) -> str:
+    return flag.lstrip("-").replace("-", "_")
+
+
+def refuse_options(args: argparse.Namespace) -> None:
+    """Refuse the options that do not apply to study ``args.name``, naming the option, the
+    study and where it applies.
+
+    Raises
+    ------
+    SystemExit
+    """
+    if args.name != "throughput":
+        for flag in THROUGHPUT_OPTIONS:
+            if getattr(args, _dest(flag)) is not None:
+                raise SystemExit(f"{flag} does not apply to study {args.name}: it is an option of "
+                                 f"study throughput only")
+        return
+    for flag, dest in NOT_THROUGHPUT.items():
+        if getattr(args, dest):
+            where = "damping and kw2" if dest in ("scenario", "set") else ", ".join(STUDIES)
+            raise SystemExit(f"{flag} does not apply to study throughput (it runs its own local clusters of "
+                             f"1 and 2 workers and passive runs): it is an option of the studies {where}")
+
+
+def overrides(args: argparse.Namespace) -> dict:
+    """The scenario keys ``--scenario`` and ``--set`` give (``--set`` last), parsed as ``run --set``."""
+    from harness.definition.config import read_toml
+    from harness.definition.scenario import Scenario, parse_override
+    from harness.studies.study import scenario_overrides
+
+    out = {}
+    if args.scenario:
+        data = read_toml(args.scenario)
+        Scenario.from_data(data, str(args.scenario))            # its errors name the file
+        out.update(scenario_overrides(data))
+    out.update(parse_override(text) for text in args.set)
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``args.name`` as parsed by `add_arguments`; returns the exit status."""
+    refuse_options(args)
     if args.scheduler and args.workers:
         raise SystemExit("--workers is for the local cluster; a --scheduler cluster has its own workers")
     missing = [n for n in _NEEDED.get(args.name, ("Road.fmu", "VehiclePlant.fmu")) if not (args.fmus / n).is_file()]
     if missing and not args.scheduler:
         raise SystemExit(f"{', '.join(missing)} not in {args.fmus}: build with `python build_fmu.py --out {args.fmus}`")
     if args.name == "throughput":
-        text = throughput_markdown(throughput(args.fmus, args.out, runs=args.runs, repeats=args.repeats,
-                                              duration=args.duration, progress=not args.no_progress))
+        given = {_dest(flag): default if getattr(args, _dest(flag)) is None else getattr(args, _dest(flag))
+                 for flag, (_, default, _) in THROUGHPUT_OPTIONS.items()}
+        text = throughput_markdown(throughput(args.fmus, args.out, runs=given["runs"], repeats=given["repeats"],
+                                              duration=given["duration"], progress=not args.no_progress))
         print(text)
         if args.doc:
             update_section(args.doc, text)
         return 0
     study = STUDIES[args.name]()
     study = study.quick() if args.quick else study
+    inputs = {"overrides": overrides(args), "scenario": args.scenario}
+    overriding(study, study.runs(), inputs["overrides"])      # its errors before a cluster starts
     if not study.runs():
-        doc = run_study(study, args.out, None, args.fmus, quick=args.quick)
+        doc = run_study(study, args.out, None, args.fmus, quick=args.quick, **inputs)
     else:
         with dask_client(args.scheduler, args.workers) as client:
             doc = run_study(study, args.out, client, args.fmus, quick=args.quick,
-                            retry_failed=args.retry_failed, progress=not args.no_progress)
+                            retry_failed=args.retry_failed, progress=not args.no_progress, **inputs)
     print(f"{study.name}: {doc['runs']['ok']} ok, {doc['runs']['failed']} failed; {args.out / 'summary.md'}")
     return 1 if doc["runs"]["failed"] else 0
 

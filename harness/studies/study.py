@@ -9,13 +9,20 @@ runs (`harness.studies.execute.execute`), then the report, and keeps ``study.jso
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, fields
+from typing import Callable
 
 import numpy as np
 from matplotlib.figure import Figure      # no pyplot: PNGs through Agg, no display, no global state
 
+from harness.definition.config import ConfigError, toml_text
+from harness.definition.scenario import Scenario
 from harness.engine.files import finite_or_none, output_dir, write_atomic, write_json
 from harness.studies.execute import Execution, brief, execute
+from harness.studies.store import run_key
+
+#: The file of a study directory that records the study's inputs (`run_study`).
+INPUTS_FILE = "study.toml"
 
 
 def json_floats(values):
@@ -29,8 +36,88 @@ def figure(rows: int, cols: int, figsize, sharex: bool = False) -> tuple[Figure,
     return fig, fig.subplots(rows, cols, squeeze=False, sharex=sharex).ravel()
 
 
+def _leaves(data: dict, prefix: str = ""):
+    """(dotted key, value) of every non-table value of a scenario's data."""
+    for key, value in data.items():
+        if isinstance(value, dict):
+            yield from _leaves(value, f"{prefix}{key}.")
+        else:
+            yield prefix + key, value
+
+
+def scenario_overrides(data: dict) -> dict:
+    """A scenario file's content as dotted keys (``{"plant.K_f": 30000.0, ...}``)."""
+    return dict(_leaves(data))
+
+
+def swept_keys(specs) -> list[str]:
+    """The scenario keys whose values differ between the co-simulations of ``specs``."""
+    seen: dict[str, set] = {}
+    scenarios = [spec["scenario"] for spec in specs if spec.get("kind") == "cosim"]
+    for data in scenarios:
+        for key, value in _leaves(data):
+            seen.setdefault(key, set()).add(repr(value))
+    return sorted(key for key, values in seen.items()
+                  if len(values) > 1 or sum(1 for d in scenarios if key in dict(_leaves(d))) < len(scenarios))
+
+
+def overriding(study, specs, overrides: dict) -> Callable[[dict], dict]:
+    """The function that gives a spec of ``study`` with ``overrides`` (dotted scenario
+    keys, as ``run --set``) set in its scenario (a co-simulation's; other specs unchanged).
+
+    Raises
+    ------
+    ConfigError
+        If the study runs no co-simulation, or sweeps a key of ``overrides`` (naming it),
+        or a value is not allowed (as ``run --set``).
+    """
+    if not overrides:
+        return lambda spec: spec
+    if not any(spec.get("kind") == "cosim" for spec in specs):
+        key = next(iter(overrides))
+        how = ("its run is the harness's comparison: python -m harness compare --set KEY=VALUE"
+               if any(spec.get("kind") == "compare" for spec in specs) else "it runs no co-simulation")
+        raise ConfigError("command line", key, f"study {study.name} has no scenario to set it in ({how})",
+                          "--set and --scenario in the studies damping and kw2")
+    swept = swept_keys(specs)
+    for key in overrides:
+        if key in swept or any(s.startswith(key + ".") for s in swept):
+            raise ConfigError("command line", key, f"study {study.name} sets it itself in its runs",
+                              f"a scenario key the study does not sweep (it sweeps {', '.join(swept)})")
+
+    def apply(spec: dict) -> dict:
+        if spec.get("kind") != "cosim":
+            return spec
+        scenario = Scenario.from_data(spec["scenario"], f"study {study.name} run").with_overrides(overrides)
+        return {**spec, "scenario": scenario.data}
+
+    for spec in specs:                  # the errors now, before any run
+        apply(spec)
+    return apply
+
+
+@dataclass
+class _Overridden(Execution):
+    """An `Execution` whose lookups take the study's own specs (`overriding` gives the runs')."""
+
+    apply: Callable[[dict], dict] = lambda spec: spec
+
+    def get(self, spec: dict) -> dict:
+        return self.records[run_key(self.apply(spec))]
+
+
+def study_inputs(study, quick: bool, overrides: dict, scenario=None) -> str:
+    """``study.toml``: the study, its parameters, the scenario file and the overrides of its runs."""
+    doc = {"study": {"name": study.name, "quick": quick, "parameters": asdict(study)}}
+    if scenario is not None:
+        doc["scenario"] = str(scenario)
+    doc["overrides"] = dict(overrides)
+    return ("# The inputs of this study: its parameters, and the scenario keys set in each of its runs\n"
+            "# (python -m harness study NAME --scenario FILE --set KEY=VALUE).\n" + toml_text(doc))
+
+
 def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_failed: bool = False,
-              progress: bool = True) -> dict:
+              progress: bool = True, overrides: dict | None = None, scenario=None) -> dict:
     """Run a study: its missing runs on Dask, then ``study.json``, figures and ``summary.md``.
 
     ``study.json`` and ``summary.md`` are rewritten (atomically) once the stored records
@@ -51,6 +138,10 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
         Recorded in ``study.json``: the study is a ``quick()`` one.
     retry_failed, progress : bool
         As for `execute`.
+    overrides : dict, optional
+        Scenario keys (dotted, as ``run --set``) set in every co-simulation (`overriding`);
+        with ``scenario``, the file they came from, they are recorded in ``study.toml``
+        (written first, atomically).
 
     Returns
     -------
@@ -67,7 +158,11 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
     """
     out = output_dir(out_dir)
     start = time.perf_counter()
+    overrides = dict(overrides or {})
     specs = study.runs()
+    apply = overriding(study, specs, overrides)
+    specs = [apply(spec) for spec in specs]
+    write_atomic(out / INPUTS_FILE, study_inputs(study, quick, overrides, scenario))
 
     def write(runs: Execution, results=None, summary: str | None = None) -> dict:
         failures = runs.failures
@@ -93,5 +188,6 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
 
     runs = execute(specs, out, client, fmu_dir, retry_failed=retry_failed, label=study.name,
                    progress=progress, on_record=write) if specs else Execution()
+    runs = _Overridden(**{f.name: getattr(runs, f.name) for f in fields(Execution)}, apply=apply)
     results, summary = study.report(runs, out)
     return write(runs, results, summary)
