@@ -289,6 +289,17 @@ def _events(events, start: float, step: float, n_steps: int, slaves, feeds):
     return out
 
 
+def _failed(ops, i: int, status: int, start_time: float, k: int, h: float) -> None:
+    """Step k's call ``i`` returned ``status``, not fmi2OK: check it (`Slave.check` raises
+    for worse than fmi2Warning) and, after a warning, make the rest of the step's calls,
+    each checked."""
+    for j, (op, slave, call, variables, at_end) in enumerate(ops[i:], i):
+        if j > i:
+            status = op()
+        if status:
+            slave.check(status, call, start_time + (k + 1 if at_end else k) * h, variables)
+
+
 def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0.0,
              step: float | None = None, parameters: dict | None = None, record="all",
              events=(), progress: bool = False) -> Result:
@@ -367,6 +378,7 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
         for op, slave, call, variables, _ in plan.propagation():
             slave.check(op(), call, start_time, variables)
         ops = plan.calls()
+        calls = [op for op, *_ in ops]
         rows = np.empty((n_steps + 1, len(plan.bus_array)))
         rows[0] = plan.bus_array
         log.info("%s: %d steps of %g s, %d variables recorded", system.name, n_steps, h, len(record))
@@ -383,10 +395,11 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
                             slave.time = t
                             slave.set_start_values({variable: value})
                         next_event = min(scheduled, default=n_steps)
-                    for op, slave, call, variables, at_end in ops:
+                    for op in calls:                    # the step path: the calls alone
                         status = op()
                         if status:
-                            slave.check(status, call, start_time + (k + 1) * h if at_end else t, variables)
+                            _failed(ops, calls.index(op), status, start_time, k, h)
+                            break
                     rows[k + 1] = bus
                 bar.update(min(_CHUNK, n_steps - k0))
         t_done, cpu_done = clock.perf_counter(), clock.process_time()

@@ -5,11 +5,12 @@ from __future__ import annotations
 import math
 from xml.etree.ElementTree import Element
 
-
 from pythonfmu import Fmi2Slave
 
 from .description import complete_model_description
-from .table import (_CAST, _NO_STEP, _NO_VALUE, INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED)
+from .table import _CAST, _NO_STEP, _NO_VALUE, INITIALIZATION, INSTANTIATED, STEP_MODE, TERMINATED
+
+_isfinite = math.isfinite             # the step path: one lookup fewer
 
 
 def _getter(kind: str):
@@ -129,11 +130,12 @@ def do_step(slave, current_time, step_size) -> bool:
     list or tuple of floats), if the instance and the step allow it and the outputs are
     finite; else fmi2Discard."""
     table = slave.table
-    u = table.values[table.input_slice]
+    values = table.values
+    u = values[table.input_slice]
     # The step path: one test in the usual case. A host's time may differ from the end of
     # the last step by rounding (t = k h against (k - 1) h + h): within 1e-9 s it goes on.
     if (table.blocked or step_size != table.step or not -1e-9 <= current_time - table.next_time <= 1e-9
-            or not math.isfinite(sum(u))):
+            or not _isfinite(sum(u))):
         if table.mode != STEP_MODE and not table.error:       # a misuse: refuses the instance
             table.misuse("fmi2DoStep", _NO_STEP[table.mode])
             return False
@@ -146,14 +148,14 @@ def do_step(slave, current_time, step_size) -> bool:
     except Exception as error:
         table.crash(f"fmi2DoStep(t = {current_time!r})", error)
         return False
-    if not math.isfinite(sum(y)):
+    if not _isfinite(sum(y)):
         i = max(range(len(y)), key=lambda i: abs(y[i]) if math.isfinite(y[i]) else math.inf)
         table.misuse(f"fmi2DoStep(t = {current_time!r})",
                      f"output {table.variables[table.output_slice.start + i].name} would be {y[i]!r}: the "
                      f"state is no longer finite (parameters that make the system unstable, or inputs "
                      f"too large); the outputs keep their values of t = {current_time!r}")
         return False
-    table.values[table.output_slice] = y
+    values[table.output_slice] = y
     table.next_time = current_time + step_size
     return True
 
