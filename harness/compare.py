@@ -14,9 +14,6 @@ Fig. 17 "Lissajous figure (Suspension velocity and damping force)", Fig. 18 "PSD
   roads, in the same window.
 - ``fig18_psd.png``: PSDs of a_z (coordinate road) and a_y (antiphase road), a
   two-resolution estimate (`psd_parameters`).
-
-Each is also written under its old name (`LEGACY_NAMES`), which the comparison study,
-its tests and docs/cosimulation.md read.
 """
 from __future__ import annotations
 
@@ -50,8 +47,6 @@ STYLES = {"passive": {"color": "black", "linestyle": "-", "lw": 1.1},
 #: The figures by paper figure number.
 FIGURES = {16: "fig16_time_histories.png", 17: "fig17_lissajous.png", 18: "fig18_psd.png"}
 FIG16_FULL = "fig16_time_histories_full.png"
-#: Old file names, still written (as copies) for the readers of the old names.
-LEGACY_NAMES = {FIGURES[16]: "time_histories.png", FIGURES[17]: "lissajous.png", FIGURES[18]: "psd.png"}
 #: The time window of Figs. 16 and 17 [s]: 2 s after the first T_SKIP s (road fade-in, filter start-up).
 WINDOW = (T_SKIP, T_SKIP + 2.0)
 
@@ -531,8 +526,7 @@ def _markdown(table, found, results, duration, seed) -> str:
         f"- `{FIGURES[17]}`: paper Fig. 17 (Lissajous figure), front-left damper force F_d1 against "
         f"suspension velocity v_s1, both roads, {WINDOW[0]:g}–{WINDOW[1]:g} s.",
         f"- `{FIGURES[18]}`: paper Fig. 18 (PSD values) of a_z (coordinate road) and a_y (antiphase road).",
-        "- Line styles: passive solid black, H∞ with the suspension model dashed red, without it dotted blue.",
-        f"- Also written under the old names {', '.join(f'`{v}`' for v in LEGACY_NAMES.values())}.", ""])
+        "- Line styles: passive solid black, H∞ with the suspension model dashed red, without it dotted blue.", ""])
 
 
 def _json(table, found, results) -> dict:
@@ -559,7 +553,7 @@ def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 
             scenario=None, overrides: dict | None = None) -> dict:
     """Run the comparison (`scenarios`: ``duration``, ``seed``, ``scenario`` and ``overrides``
     as there) and write the scenarios it ran (`write_inputs`), the figures (`FIGURES`,
-    `FIG16_FULL`, also under `LEGACY_NAMES`), ``metrics.md`` and ``metrics.json`` into
+    `FIG16_FULL`), ``metrics.md`` and ``metrics.json`` into
     ``out_dir``.
 
     Every file is written atomically; ``metrics.json`` is removed before the others are
@@ -586,8 +580,6 @@ def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 
             FIGURES[18]: _png(_psd_figure(results))}
     for name, data in pngs.items():
         _save(data, out / name)
-        if name in LEGACY_NAMES:
-            _save(data, out / LEGACY_NAMES[name])
     write_atomic(out / "metrics.md", _markdown(table, found, results, first.duration, first.road.seed))
     write_atomic(out / "metrics.json", json.dumps(_json(table, found, results), indent=2, allow_nan=False) + "\n")
     return table

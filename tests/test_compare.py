@@ -125,8 +125,6 @@ def test_the_figures_carry_the_paper_s_figure_numbers(out):
         assert (d / name).read_bytes()[:8] == PNG
     assert (d / "fig16_time_histories_full.png").read_bytes()[:8] == PNG
     assert set(cmp.FIGURES.values()) == {"fig16_time_histories.png", "fig17_lissajous.png", "fig18_psd.png"}
-    for new, old in cmp.LEGACY_NAMES.items():          # still read by the comparison study
-        assert (d / old).read_bytes() == (d / new).read_bytes()
     md = (d / "metrics.md").read_text()
     assert all(name in md for name in cmp.FIGURES.values())
 

@@ -279,7 +279,7 @@ def test_a_crafted_state_is_refused_and_a_valid_one_still_restores(case):
         slave.do_step(k * H, H)
     valid = cls._fmu_state_from_bytes(cls._fmu_state_to_bytes(slave._get_fmu_state()))
     slave.do_step(10 * H, H)
-    ahead = slave.get_real(sorted(slave.table.real))
+    ahead = slave.get_real(slave.table.kinds["real"])
     slave.log_queue.clear()
     slave._set_fmu_state({**valid, **changes(valid)})
     messages = [m.msg for m in slave.log_queue]
@@ -288,7 +288,7 @@ def test_a_crafted_state_is_refused_and_a_valid_one_still_restores(case):
     assert slave.do_step(10 * H, H) is False                   # refused until a valid state
     slave._set_fmu_state(valid)
     assert slave.do_step(10 * H, H) is True
-    assert slave.get_real(sorted(slave.table.real)) == ahead
+    assert slave.get_real(slave.table.kinds["real"]) == ahead
 
 
 # The child process of the refusal test: prints one JSON line.

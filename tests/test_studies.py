@@ -99,7 +99,7 @@ def test_comparison_quick_calls_the_harness_compare(tmp_path, fmu_dir, client):
     assert doc["runs"]["failed"] == 0
     assert set(doc["results"]) == {"coordinate", "antiphase"}
     assert set(doc["results"]["antiphase"]) == {"passive", "hinf_susp", "hinf_nosusp"}
-    for figure in ("time_histories.png", "lissajous.png", "psd.png"):
+    for figure in ("fig16_time_histories.png", "fig17_lissajous.png", "fig18_psd.png"):
         assert (tmp_path / figure).stat().st_size > 0
 
 

@@ -72,14 +72,8 @@ def read(path) -> Structure:
 def fmu_directory(structure: Structure):
     """The directory the structure's component FMU paths are relative to, for the
     duration of the ``with``: for an SSP a temporary extraction of the component FMUs
-    of the archive (`harness.structure.ssp.extracted`), for an OSP file its directory.
-
-    Raises
-    ------
-    ConfigError
-        Naming the archive, the member and the reason, if the archive's headers exceed
-        the limits or a member gives more bytes than its header declares or than
-        `MAX_ARCHIVE_BYTES` in all (the extraction stops there and is removed).
+    of the archive (`harness.structure.ssp.extracted`, whose refusals it raises), for an
+    OSP file its directory.
     """
     if structure.path.suffix.lower() != ".ssp":
         yield structure.path.parent

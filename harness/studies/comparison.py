@@ -20,7 +20,7 @@ class Comparison:
     """Paper Figs. 16-18: passive and both H-infinity designs on both roads.
 
     One task: the harness's comparison (`harness.compare.compare`), which writes the
-    figures ``time_histories.png``, ``lissajous.png``, ``psd.png`` and ``metrics.md``
+    figures ``fig16_time_histories.png``, ``fig17_lissajous.png``, ``fig18_psd.png`` and ``metrics.md``
     into the study directory. Its spec holds the paper scenarios it starts from.
     """
 
@@ -47,6 +47,6 @@ class Comparison:
                 rows.append(f"| {road} | {key} | {design} | {m[key]:.4f} | "
                             f"{100 * (m[key] / passive[road][key] - 1):+.1f} % |")
         return table, "\n".join([
-            f"{self.duration:g} s per run, seed {self.seed}; figures `time_histories.png` (Fig. 16), "
-            "`lissajous.png` (Fig. 17), `psd.png` (Fig. 18); the harness's table in `metrics.md`.", "",
+            f"{self.duration:g} s per run, seed {self.seed}; figures `fig16_time_histories.png`, "
+            "`fig17_lissajous.png`, `fig18_psd.png`; the harness's table in `metrics.md`.", "",
             "| road | metric | design | RMS [m/s²] | vs passive |", "|---|---|---|---|---|", *rows])

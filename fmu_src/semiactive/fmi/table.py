@@ -160,7 +160,6 @@ class VariableTable:
                       for kind, (cls, _) in _STATE_KINDS.items()}
         self.kind_of = [next(k for k, (cls, _) in _STATE_KINDS.items() if _pythonfmu_type(v.start) is cls)
                         for v in variables]
-        self.real = frozenset(self.kinds["real"])
         self.inputs = frozenset(i for i, v in enumerate(variables) if v.causality == "input")
         self.input_slice = self.group("input") if self.inputs else slice(0, 0)
         self.output_slice = self.group("output")
