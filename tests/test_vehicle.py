@@ -130,6 +130,7 @@ def test_body_above_each_wheel_follows_the_corner_geometry():
         x[position] = 1.0
         x[position + 7] = 2.0                 # the matching rate: dz_cg, dphi, dtheta
         _, y = vehicle_equations(x, np.zeros(4), np.zeros(4), 0.0, p)
+        # rel 1e-15: each corner is one row product of three terms, a few roundings.
         assert [y[OUTPUT_INDEX[f"z_b{i}"]] for i in CORNERS] == pytest.approx(corners, rel=1e-15)
         assert [y[OUTPUT_INDEX[f"v_b{i}"]] for i in CORNERS] == pytest.approx(2 * np.array(corners), rel=1e-15)
 
@@ -137,6 +138,8 @@ def test_body_above_each_wheel_follows_the_corner_geometry():
 def test_raised_road_raises_the_body_above_every_wheel_by_the_raise():
     lin = passive_model(PlantParams()).select(inputs=["z_r1", "z_r2", "z_r3", "z_r4"])
     raised = (lin.D - lin.C @ np.linalg.solve(lin.A, lin.B)) @ np.ones(4)
+    # abs 1e-9: the DC gain through a solve with A (condition number 6e10, so a bound of
+    # cond * eps = 1e-5; measured 6e-16): between the measured and the bound.
     for i in CORNERS:
         assert raised[OUTPUT_INDEX[f"z_b{i}"]] == pytest.approx(1.0, abs=1e-9)
         assert raised[OUTPUT_INDEX[f"v_b{i}"]] == pytest.approx(0.0, abs=1e-9)
