@@ -238,5 +238,5 @@ def test_compare_writes_the_figures_and_the_table(fmu_dir, tmp_path):
     assert list(table) == ["coordinate", "antiphase"] and all(list(t) == list(designs) for t in table.values())
     lines = (tmp_path / "metrics.md").read_text().splitlines()
     assert sum(line.startswith(("| coordinate |", "| antiphase |")) for line in lines) == 2 * len(designs)
-    for name in ("time_histories", "lissajous", "psd"):
+    for name in ("fig16_time_histories", "fig17_lissajous", "fig18_psd"):
         assert (tmp_path / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
