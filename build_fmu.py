@@ -125,10 +125,11 @@ def _controller_designs(dest: Path, cache: Path, synthesize: bool = False) -> Pa
     """The H-infinity designs the controller FMU carries, as ``dest/controllers/*.npz``:
     the shipped ones (`DESIGNS_DIR`), or with ``synthesize`` those of a synthesis now
     (through the cache ``cache``; needs the [synthesis] extra)."""
-    from HinfController import CONTROLLER_DIR, DESIGNS
+    from HinfController import CONTROLLER_DIR
+    from semiactive.domain import MATRIX_DESIGNS
     folder = dest / CONTROLLER_DIR
     folder.mkdir()
-    for design in DESIGNS[1:]:                 # the H-infinity ones: passive needs no data
+    for design in MATRIX_DESIGNS:
         if synthesize:
             from semiactive import synthesis   # build time only: needs control and slycot
             synthesis.cached_design(design, cache).save(folder / f"{design}.npz")
@@ -146,10 +147,10 @@ def update_designs(cache: Path = DEFAULT_CACHE) -> dict[str, str]:
         sys.path.insert(0, str(SOURCES))
     from semiactive import synthesis
     from semiactive.controller import DiscreteController
-    from HinfController import DESIGNS
+    from semiactive.domain import MATRIX_DESIGNS
 
     keys = {}
-    for design in DESIGNS[1:]:
+    for design in MATRIX_DESIGNS:
         fresh, path = synthesis.cached_design(design, cache), DESIGNS_DIR / f"{design}.npz"
         if not (path.is_file() and DiscreteController.load(path).same_as(fresh)):   # no churn in git
             fresh.save(path)

@@ -6,9 +6,13 @@ per-wheel variable (``z_r1``, ``a_z1``, ``c_cmd1``, ...) follows that order.
 
 #: The four corners, in wheel-number order (1..4).
 WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
-#: The controller designs: passive damping and the paper's two H-infinity designs, with
-#: and without the suspension model (docs/controller.md).
-DESIGNS = ("passive", "hinf_susp", "hinf_nosusp")
+#: The designs HinfController runs from matrices shipped with it (fmu_src/designs/*.npz):
+#: the paper's two H-infinity designs, with and without the suspension model.
+MATRIX_DESIGNS = ("hinf_susp", "hinf_nosusp")
+#: The designs that are a control law in the FMU's code, no matrices.
+LAW_DESIGNS = ()
+#: The controller designs: passive damping, then the others (docs/controller.md).
+DESIGNS = ("passive", *MATRIX_DESIGNS, *LAW_DESIGNS)
 #: Right track relative to the left (paper Sec. 3.2): equal, or opposite.
 PHASES = ("coordinate", "antiphase")
 #: m/s, the paper's forward speed (60 km/h, Sec. 3.4 and 4.1).
