@@ -1,41 +1,17 @@
 """What FMI 2.0 itself prescribes, as data: the causality/variability/initial tables of
-section 2.2.7, the variable types, the C functions of the co-simulation API, and the
-schema of modelDescription.xml (the one fmpy ships)."""
+section 2.2.7 (the engine's, `harness.engine.fmi2`: the host reads model descriptions by
+them), the variable types, the C functions of the co-simulation API, and the schema of
+modelDescription.xml (the one fmpy ships)."""
 from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
 
-#: Allowed causalities for each variability (first table of FMI 2.0 section 2.2.7); every
-#: other combination is one of the table's cases (a) to (e), not allowed.
-ALLOWED_CAUSALITIES = {
-    "constant": {"output", "local"},
-    "fixed": {"parameter", "calculatedParameter", "local"},
-    "tunable": {"parameter", "calculatedParameter", "local"},
-    "discrete": {"input", "output", "local"},
-    "continuous": {"input", "output", "local", "independent"},
-}
-#: The allowed combinations' cases A-F (same table).
-INITIAL_CASE = {
-    ("constant", "output"): "A", ("constant", "local"): "A",
-    ("fixed", "parameter"): "B", ("tunable", "parameter"): "B",
-    ("fixed", "calculatedParameter"): "C", ("tunable", "calculatedParameter"): "C",
-    ("fixed", "local"): "C", ("tunable", "local"): "C",
-    ("discrete", "input"): "D", ("continuous", "input"): "D",
-    ("discrete", "output"): "E", ("continuous", "output"): "E",
-    ("discrete", "local"): "E", ("continuous", "local"): "E",
-    ("continuous", "independent"): "F",
-}
-#: Case -> (default initial, allowed values of initial) (second table of section 2.2.7);
-#: in cases D and F the attribute initial must not be given.
-INITIAL_VALUES = {
-    "A": ("exact", {"exact"}),
-    "B": ("exact", {"exact"}),
-    "C": ("calculated", {"approx", "calculated"}),
-    "D": (None, set()),
-    "E": ("calculated", {"exact", "approx", "calculated"}),
-    "F": (None, set()),
-}
+from harness.engine.fmi2 import ALLOWED_CAUSALITIES, INITIAL_CASE, INITIAL_VALUES
+
+__all__ = ["ALLOWED_CAUSALITIES", "INITIAL_CASE", "INITIAL_VALUES", "CAUSALITY_VARIABILITIES", "TYPES",
+           "FMI2_COMMON", "FMI2_CS", "fmi2_schema"]
+
 #: causality -> the variabilities FMI 2.0 allows with it (the first table, transposed).
 CAUSALITY_VARIABILITIES = {
     c: {var for var, cs in ALLOWED_CAUSALITIES.items() if c in cs}

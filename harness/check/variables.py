@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 
 from harness.check.fmi2 import ALLOWED_CAUSALITIES, CAUSALITY_VARIABILITIES, INITIAL_CASE, INITIAL_VALUES, TYPES
+from harness.engine.fmi2 import effective_initial
 
 
 @dataclass(frozen=True)
@@ -32,10 +33,7 @@ class Var:
 
     @property
     def effective_initial(self) -> str | None:
-        case = INITIAL_CASE.get((self.variability, self.causality))
-        if self.initial is not None:
-            return self.initial
-        return INITIAL_VALUES[case][0] if case else None
+        return effective_initial(self.variability, self.causality, self.initial)
 
     def label(self) -> str:
         return f"'{self.name}' (line {self.line})"

@@ -32,11 +32,44 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
 from fmpy import calloc, free
 
+from harness.engine.fmi2 import SETTABLE, settable_before_initialization
+
 log = logging.getLogger(__name__)
 #: A C function returning an int, with no declared arguments (`Slave.bound_call`).
 _UNTYPED = ctypes.CFUNCTYPE(ctypes.c_int)
 #: The names of the FMI 2.0 status codes fmi2OK (0) to fmi2Pending (5).
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+#: A start value's type check (`Slave.start_value_problem`) and its words, by FMI type: a
+#: Real takes any number (TOML's ``2500`` is an integer), an Integer a whole number; bool
+#: is an int in Python, and is refused for both.
+_TYPE_OK = {
+    "Real": lambda x: isinstance(x, (int, float)) and not isinstance(x, bool),
+    "Integer": lambda x: isinstance(x, int) and not isinstance(x, bool) or isinstance(x, float) and x.is_integer(),
+    "Boolean": lambda x: isinstance(x, bool),
+    "String": lambda x: isinstance(x, str),
+    "Enumeration": lambda x: False,
+}
+_TYPE_WORDS = {"Real": "a number (a Real)", "Integer": "a whole number (an Integer)",
+               "Boolean": "true or false (a Boolean)", "String": "a string (a String)",
+               "Enumeration": "none: the harness sets no Enumeration"}
+
+
+class StartValueError(ValueError):
+    """A start value an FMU cannot take (`Slave.start_value_problem`).
+
+    Attributes
+    ----------
+    component, variable : str
+        The component's name in the system and the variable's.
+    problem, allowed : str
+        What is wrong, and what the variable allows.
+    """
+
+    def __init__(self, slave: "Slave", variable: str, problem: str, allowed: str):
+        super().__init__(f"{slave.name}.{variable} ({slave.path.name}): {problem}; allowed: {allowed}")
+        self.component, self.variable, self.problem, self.allowed = slave.name, variable, problem, allowed
+
 
 #: Live instances by the componentEnvironment their FMU passes back to the logger.
 _INSTANCES: weakref.WeakValueDictionary = weakref.WeakValueDictionary()
@@ -187,8 +220,15 @@ class Slave:
         return self.variables[name].causality
 
     def feedthrough(self, output: str) -> set[str]:
-        """Names of the variables an output depends on directly (ModelStructure)."""
-        unknown = next(u for u in self.md.outputs if u.variable.name == output)
+        """Names of the variables an output depends on directly (ModelStructure).
+
+        As FMI 2.0 defines it (section 2.2.8): an output whose ``<Unknown>`` has no
+        ``dependencies`` attribute depends on all inputs (a stock pythonfmu FMU lists
+        none); an output missing from ``<Outputs>`` is read the same way.
+        """
+        unknown = next((u for u in self.md.outputs if u.variable.name == output), None)
+        if unknown is None or unknown.dependencies is None:
+            return {v.name for v in self.md.modelVariables if v.causality == "input"}
         return {v.name for v in unknown.dependencies}
 
     def bound_call(self, name: str, *args):
@@ -269,20 +309,36 @@ class Slave:
             self._reported = len(self.messages)
             raise FmuError(self.name, "fmi2ExitInitializationMode", status, self.time, (), errors)
 
+    def start_value_problem(self, name: str, value) -> StartValueError | None:
+        """Why ``value`` cannot be the start value of variable ``name``, or None: an
+        unknown name, a variable FMI 2.0 does not let a host set before initialization
+        (`harness.engine.fmi2.SETTABLE`), or a value of another type (a Real takes a
+        number, an Integer a whole number, a Boolean true or false, a String a string)."""
+        v = self.variables.get(name)
+        if v is None:
+            return StartValueError(self, name, "no such variable", f"its variables {', '.join(self.variables)}")
+        if not settable_before_initialization(v.variability, v.causality, v.initial):
+            return StartValueError(self, name, f"a {v.variability} {v.causality} with initial = {v.initial}, "
+                                   "which a host cannot set", SETTABLE)
+        if not _TYPE_OK[v.type](value):
+            return StartValueError(self, name, f"{value!r} ({type(value).__name__}) is not allowed",
+                                   _TYPE_WORDS[v.type])
+        return None
+
     def set_start_values(self, values: dict) -> None:
-        """Set parameters or inputs by name, each with the setter of its type.
+        """Set variables by name (parameters, inputs: `start_value_problem` says which),
+        each with the setter of its type.
 
         Raises
         ------
-        KeyError
-            For an unknown name (the message lists the known ones).
-        ValueError
-            For a variable that is neither a parameter nor an input.
+        StartValueError
+            For an unknown name, a variable that cannot be set, or a value of another
+            type (`start_value_problem`).
         """
         for name, value in values.items():
-            if self.causality(name) not in ("parameter", "input"):
-                raise ValueError(f"{self.name} ({self.path.name}): {name} is {self.causality(name)} "
-                                 f"and cannot be set; settable: parameters and inputs")
+            problem = self.start_value_problem(name, value)
+            if problem:
+                raise problem
             kind = self.variables[name].type
             setter = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger,
                       "Boolean": self.fmu.setBoolean, "String": self.fmu.setString}[kind]

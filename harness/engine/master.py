@@ -93,12 +93,10 @@ class _Plan:
         self.slaves = slaves
         feeds = {}                            # destination -> source
         for c in system.connections:
-            for qualified, causality in ((c.source, "output"), (c.destination, "input")):
-                component, variable = split(qualified)
-                slave = slaves[component]
-                if slave.causality(variable) != causality or slave.variables[variable].type != "Real":
-                    raise ValueError(f"system {system.name}: connection {c.source} -> {c.destination}: "
-                                     f"{qualified} is not a Real {causality}")
+            problem = _connection_problem(slaves, c)
+            if problem:
+                raise UnconnectableError(f"system {system.name}: connection {c.source} -> {c.destination}: "
+                                         f"{problem}")
             feeds[c.destination] = c.source
         self.feeds = feeds
         if self.scheme == "gauss-seidel":
@@ -253,6 +251,30 @@ def _bus_layout(order, feeds: dict, record, limit: int = 5040) -> list[tuple[str
     return min(itertools.islice(candidates, limit), key=count)
 
 
+class UnconnectableError(ValueError):
+    """A connection the master cannot make (`_connection_problem`)."""
+
+
+def _connection_problem(slaves, connection) -> str | None:
+    """Why the master cannot connect ``connection``, or None: an end that is not an
+    output, respectively an input, or types that differ (FMI 2.0 connects variables of
+    one type only) or are not Real (the master's bus holds Reals)."""
+    ends = []
+    for qualified, causality in ((connection.source, "output"), (connection.destination, "input")):
+        component, variable = split(qualified)
+        slave = slaves[component]
+        if slave.causality(variable) != causality:
+            return f"{qualified} is a {slave.causality(variable)}, not an {causality}"
+        ends.append((qualified, slave.variables[variable].type))
+    (source, source_type), (destination, destination_type) = ends
+    if source_type != destination_type:
+        return (f"{source} is a {source_type}, {destination} a {destination_type}: types that cannot be "
+                f"connected (FMI 2.0 connects variables of the same type)")
+    if source_type != "Real":
+        return f"both are {source_type}s; this master connects Real variables only"
+    return None
+
+
 def _expand(record, slaves) -> list[str]:
     """Qualified names to record: "all" is every Real input and output of every component."""
     if record == "all":
@@ -356,10 +378,9 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
         tmp = Path(stack.enter_context(TemporaryDirectory(prefix="harness_")))
         slaves = {}
         for c in system.components:
-            path = Path(fmu_dir) / c.fmu
+            path = c.path(fmu_dir)
             if not path.is_file():
-                raise FileNotFoundError(f"component {c.name} of system {system.name}: no FMU {path} "
-                                        f"(build it: python build_fmu.py --out {fmu_dir})")
+                raise FileNotFoundError(f"component {c.name} of system {system.name}: no FMU {path}")
             slave = Slave(path, c.name, unzip_dir=extract(str(path), str(tmp / c.name)))
             stack.callback(slave.close)         # runs in reverse order, after errors too
             slaves[c.name] = slave
