@@ -33,6 +33,7 @@ examples:
       --set record.every=10 --out /tmp/stiff
   python -m harness run --system build/fmus/SemiActiveSuspension.ssp --duration 5 --out /tmp/ssp
   python -m harness run --system build/fmus/OspSystemStructure.xml --scheme jacobi --out /tmp/osp
+  python -m harness run --system my/skyhook.toml --set skyhook.c_max=2500 --out /tmp/skyhook
 """,
     "compare": """\
 examples:
@@ -178,7 +179,8 @@ def _run_arguments(run) -> None:
     run.add_argument("scenario", nargs="?", type=Path, metavar="SCENARIO.toml",
                      help="scenario file (default: the built-in defaults, docs/cosimulation.md)")
     run.add_argument("--system", metavar="PATH",
-                     help="system: a name of harness/definition/systems, or an SSP archive (.ssp) or "
+                     help="system: a name of harness/definition/systems; a system file (.toml) of your own, "
+                          "its FMUs beside it or in --fmus; or an SSP archive (.ssp) or "
                           "OspSystemStructure.xml whose components, connections, parameter values, "
                           "step and stop time are the run's defaults (system; the FMUs are the file's)")
     run.add_argument("--scheme", choices=SCHEMES,

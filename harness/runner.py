@@ -17,6 +17,8 @@ from fmpy import read_model_description
 
 
 from harness.definition.config import ConfigError, toml_text
+from harness.definition.mapping import PAPER_FMUS, bound
+from harness.engine.fmu import StartValueError
 from harness.engine.master import simulate, step_count
 from harness.engine.results import METRIC_SIGNALS, Result, finite_metrics, write_csv
 from harness import structure
@@ -24,10 +26,10 @@ from harness.definition.scenario import Scenario
 from harness.engine.files import output_dir, write_atomic
 from harness.structure import is_structure_file
 from harness.definition.systems import load_system
-from harness.engine.system import System
+from harness.engine.system import System, split
 
 log = logging.getLogger(__name__)
-CONTROLLER_FMU = "HinfController.fmu"
+CONTROLLER_FMU = PAPER_FMUS["controller"]
 #: Bytes the recording of one run may take: (steps + 1) x recorder columns x 8. The
 #: master's recorder holds a row of its bus (connected and recorded outputs) per step
 #: and the run's result a copy of the recorded columns; a longer run is refused before
@@ -39,7 +41,7 @@ def resolve_system(scenario: Scenario, fmu_dir) -> System:
     """The scenario's system; the passive design runs on road + plant while the controller
     FMU has not been built (the plant then holds the passive commands, the same loop)."""
     system = load_system(scenario.system)
-    missing = [c for c in system.components if not (Path(fmu_dir) / c.fmu).is_file()]
+    missing = [c for c in system.components if not c.path(fmu_dir).is_file()]
     if scenario.design == "passive" and [c.fmu for c in missing] == [CONTROLLER_FMU]:
         log.warning("%s not in %s: running the passive design on system road_plant",
                     CONTROLLER_FMU, fmu_dir)
@@ -65,7 +67,7 @@ def _recorder_columns(scenario: Scenario, system: System, directory) -> int:
     if record == "all":
         recorded = 0
         for c in system.components:
-            path = Path(directory) / c.fmu
+            path = c.path(directory)
             if path.is_file():
                 recorded += sum(1 for v in read_model_description(str(path)).modelVariables
                                 if v.causality in ("input", "output") and v.type == "Real")
@@ -115,9 +117,39 @@ def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None 
         if scheme is not None:
             system = replace(system, scheme=scheme)
         check_recording(scenario, _recorder_columns(scenario, system, directory))
-        return simulate(system, directory, scenario.duration, step=scenario.step,
-                        parameters=scenario.parameters(system), record=_record(scenario),
-                        events=scenario.events, progress=progress)
+        _check_fmus_exist(system, directory, scenario.system)
+        try:
+            return simulate(system, directory, scenario.duration, step=scenario.step,
+                            parameters=scenario.parameters(system), record=_record(scenario),
+                            events=scenario.events, progress=progress)
+        except StartValueError as e:
+            raise _start_value_error(scenario, e) from None
+
+
+def _check_fmus_exist(system: System, directory, source: str) -> None:
+    """Refuse a system whose FMUs are not all there, naming each one missing and where it
+    was looked for, and for the project's FMUs how to build them."""
+    missing = [c for c in system.components if not c.path(directory).is_file()]
+    if not missing:
+        return
+    where = f"in {Path(directory).resolve()} (--fmus)"
+    if source.endswith(".toml"):                # a system file of the user's
+        where = f"beside {source} or {where}"
+    hint = ("; build the project's FMUs with python build_fmu.py --out DIR and give DIR as --fmus"
+            if any(c.fmu in PAPER_FMUS.values() for c in missing) else "")
+    raise FileNotFoundError(f"system {system.name}: " + "; ".join(f"component {c.name}: no {c.fmu} {where}"
+                                                               for c in missing) + hint)
+
+
+def _start_value_error(scenario: Scenario, e: StartValueError) -> ConfigError:
+    """A start value an FMU refused, as the scenario's error; for a variable the harness
+    gives one of the paper's components, with why it sets it."""
+    allowed = e.allowed
+    if e.variable in bound(e.component):
+        allowed += (f" (the harness gives a component named {e.component!r} the start values of the project's "
+                    f"{PAPER_FMUS[e.component]}; name your own FMU otherwise, and it gets only the variables "
+                    f"of its own table)")
+    return ConfigError(scenario.source, f"{e.component}.{e.variable}", e.problem, allowed)
 
 
 def _controller(scenario: Scenario, fmu_dir):
@@ -187,6 +219,21 @@ def start_values(scenario: Scenario, fmu_dir, scheme: str | None = None) -> dict
         return scenario.parameters(system)
 
 
+def design_label(scenario: Scenario) -> str:
+    """What commands the dampers in a run of ``scenario``, for its metrics' ``design``:
+    the design of the paper's controller; on a system without one, the components whose
+    outputs feed the plant's damping commands (a user's controller), else "passive" (the
+    plant holds its passive damping); on a system without the paper's plant, the system."""
+    if "controller" in scenario.names or is_structure_file(scenario.system):
+        return scenario.design
+    if "plant" not in scenario.names:
+        return Path(scenario.system).stem
+    system = load_system(scenario.system)
+    commanding = dict.fromkeys(split(c.source)[0] for c in system.connections
+                               if split(c.destination) in {("plant", f"c_cmd{i}") for i in range(1, 5)})
+    return ", ".join(commanding) or "passive"
+
+
 #: The recorded scenario of an output folder (`write_outputs`).
 INPUTS_FILE = "scenario.toml"
 #: Header of a recorded scenario file (`write_inputs`).
@@ -214,9 +261,9 @@ def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None, sch
     if ``fmu_dir`` is given), ``timeseries.csv`` (the scenario's recorded variables, every
     ``record.every``-th row) and ``metrics.json`` into ``out_dir``; returns the metrics.
     ``scheme``, the coupling scheme given to `run` if any, is named in its header. The
-    labels of the metrics (``design``, ``road``, ``scenario``) are those of the recorded
-    scenario: its design, road phase and file name (``scenario_source``: where the
-    scenario was read from).
+    labels of the metrics (``design``, ``road``, ``system``, ``scenario``) are those of
+    the recorded scenario: what commands the dampers (`design_label`), its road phase,
+    system and file name (``scenario_source``: where the scenario was read from).
 
     Each file is written atomically, the metrics last and with the SHA-256 of the CSV
     (``timeseries_sha256``); an old ``metrics.json`` is removed once the new CSV is
@@ -247,8 +294,8 @@ def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None, sch
         metrics_file.unlink(missing_ok=True)
         write_atomic(out / INPUTS_FILE, text)
 
-    values = {**metrics, "design": recorded.design, "road": recorded.road.phase, "scenario": INPUTS_FILE,
-              "scenario_source": scenario.source}
+    values = {**metrics, "design": design_label(recorded), "road": recorded.road.phase, "system": recorded.system,
+              "scenario": INPUTS_FILE, "scenario_source": scenario.source}
     values["timeseries_sha256"] = write_csv(out / "timeseries.csv", result.select(names), scenario.every,
                                             before_replace=before_replace)
     write_atomic(metrics_file, json.dumps(values, indent=2, allow_nan=False) + "\n")

@@ -121,8 +121,10 @@ BINDINGS = (
     *(Derived("controller", name, attrgetter(f"damper.{name}")) for name in ("C_f", "C_r", "c_min", "c_max")),
     Keys("controller", "controller", CONTROLLER_KEYS),
 )
-#: The components a scenario gives start values, in order.
+#: The components a scenario gives start values by the table, in order: the paper's.
 COMPONENTS = tuple(dict.fromkeys(b.component for b in BINDINGS))
+#: The project's FMU each of them is (harness/definition/systems/closed_loop.toml).
+PAPER_FMUS = {"road": "Road.fmu", "plant": "VehiclePlant.fmu", "controller": "HinfController.fmu"}
 
 
 def start_values(scenario, plant: PlantParams, names) -> dict[str, dict]:
@@ -151,6 +153,11 @@ def scenario_data(parameters: dict) -> dict:
                 target = target.setdefault(table, {})
             target.setdefault(name, value)
     return data
+
+
+def bound(component: str) -> tuple[str, ...]:
+    """The variables of ``component`` the table gives start values on some system."""
+    return tuple(v for b in BINDINGS if b.component == component for v in b.variables)
 
 
 def settable(component: str) -> tuple[str, ...]:

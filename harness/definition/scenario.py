@@ -4,6 +4,11 @@ A scenario names the system, the road, the speed, the controller design, plant
 parameters, what to record and optional events. The command line mirrors it: every
 option is a key (``--road antiphase`` is ``road.phase = "antiphase"``, ``--set
 plant.K_f=30000`` sets any key).
+
+The paper's components (``road``, ``plant``, ``controller``) take their start values
+from the one table of `harness.definition.mapping`; any other component of a system
+takes exactly the variables its own table names (``[skyhook] c_max = 2500``, ``--set
+skyhook.c_max=2500``) and nothing else.
 """
 from __future__ import annotations
 
@@ -19,7 +24,7 @@ from semiactive.road import PHASES, ROAD_CLASSES
 
 from harness.definition.config import ConfigError, Table, read_toml
 from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, start_values
-from harness.definition.systems import available_systems, is_structure_file
+from harness.definition.systems import available_systems, is_structure_file, load_system
 from harness.engine.master import Event
 from harness.engine.results import METRIC_SIGNALS, T_SKIP
 from harness.engine.system import System, split
@@ -105,6 +110,12 @@ class Scenario:
     #: ``[parameters]`` of a recorded scenario (`resolved`): the start values by component
     #: its run set, checked by `parameters` (empty: nothing to check).
     recorded: dict = field(default_factory=dict, repr=False)
+    #: The tables of the system's own components (not the paper's three): start values
+    #: by component, then variable, as the scenario gives them.
+    components: dict = field(default_factory=dict)
+    #: The component names of the system (of a system file; the paper's three for a
+    #: system structure file, whose reader checks its components).
+    names: tuple[str, ...] = COMPONENTS
 
     @classmethod
     def load(cls, path) -> "Scenario":
@@ -120,11 +131,21 @@ class Scenario:
         step, stop time) are the defaults the other keys of ``data`` override.
         """
         top = Table(source, data)
-        top.only(_TOP)
         system = _system(top)
-        if system not in available_systems():
+        if is_structure_file(system):
+            top.only(_TOP)
             others = {key: value for key, value in data.items() if key != "system"}
             top = Table(source, _merge(_structure_data(system), others))
+            names, components = COMPONENTS, {}
+        else:
+            names = load_system(system).names
+            own = tuple(name for name in names if name not in COMPONENTS)
+            clash = [name for name in own if name in _TOP]
+            if clash:
+                raise top.error("system", f"system {system!r} has a component named {clash[0]!r}, a key of "
+                                "the scenario itself", f"components named other than {', '.join(_TOP)}")
+            top.only((*_TOP, *own))
+            components = {name: _component_table(top, name) for name in own if name in top.data}
         road = top.table("road")
         road.only(_ROAD)
         plant = top.table("plant")
@@ -173,6 +194,8 @@ class Scenario:
             every=record.integer("every", cls.every, minimum=1),
             events=tuple(events),
             recorded=_recorded(top),
+            components=components,
+            names=names,
         )
 
     def resolved(self, parameters: dict | None = None) -> dict:
@@ -188,6 +211,9 @@ class Scenario:
                 "plant": dict(self.plant), "controller": dict(self.controller),
                 "record": {"variables": self.record if self.record == "all" else list(self.record),
                            "every": self.every}}
+        if "controller" not in self.names:      # no design: the system's own components command
+            del data["design"]
+        data.update((name, dict(values)) for name, values in self.components.items())
         if self.events:
             data["events"] = [{"time": e.time, "variable": e.variable, "value": e.value} for e in self.events]
         if parameters is not None:
@@ -217,12 +243,14 @@ class Scenario:
         return PlantParams().with_values(V=self.speed, **self.plant)
 
     def parameters(self, system: System) -> dict[str, dict]:
-        """Start values by component of ``system`` ("road", "plant" and "controller"),
-        read from the one table of `harness.definition.mapping` (`BINDINGS`).
+        """Start values by component of ``system``: for the paper's components ("road",
+        "plant" and "controller") read from the one table of `harness.definition.mapping`
+        (`BINDINGS`), for any other component its table of the scenario, as given.
 
         The road's wheelbase is the plant's l_f + l_r, and the controller's damping range
         and passive damping are the plant's, so the components cannot disagree. Without
-        a controller component the plant's commands c_cmd1..4 hold the passive damping.
+        a controller component the plant's commands c_cmd1..4 start at the passive
+        damping (and hold it unless a component of the system commands them).
 
         A recorded scenario (one with ``[parameters]``, `resolved`) must give the start
         values it records: a changed default or system would not reproduce its run.
@@ -230,20 +258,17 @@ class Scenario:
         Raises
         ------
         ConfigError
-            If the design needs a controller that ``system`` does not have, or ``system``
-            has a component other than these three, or the start values differ from the
-            recorded ``[parameters]`` (naming the first that differs).
+            If the design needs a controller that ``system`` does not have, or the
+            start values differ from the recorded ``[parameters]`` (naming the first that
+            differs).
         """
         p = self.plant_params()
-        values = start_values(self, p, system.names)
-        unknown = [name for name in system.names if name not in COMPONENTS]
-        if unknown:
-            raise ConfigError(self.source, "system", f"system {system.name!r} has components {unknown} "
-                              "a scenario has no parameters for", f"systems of {', '.join(COMPONENTS)}")
+        paper = start_values(self, p, system.names)
         if "controller" not in system.names and self.design != "passive":
             raise ConfigError(self.source, "design", f"{self.design!r} needs a controller, "
                               f"which system {system.name!r} does not have", "passive")
-        values = {name: values[name] for name in system.names}
+        values = {name: paper[name] if name in paper else dict(self.components.get(name, {}))
+                  for name in system.names}
         if self.recorded:
             _check_recorded(self.source, self.recorded, values)
         return values
@@ -252,14 +277,17 @@ class Scenario:
 def _recorded(top: Table) -> dict:
     """The ``[parameters]`` table: {component: {variable: scalar}}."""
     table = top.table("parameters")
-    out = {}
-    for name in table.data:
-        component = table.table(name)
-        for variable, value in component.data.items():
-            if not isinstance(value, (bool, int, float, str)):
-                raise component.error(variable, f"{value!r} has the wrong type", "a number, string or boolean")
-        out[name] = dict(component.data)
-    return out
+    return {name: _component_table(table, name) for name in table.data}
+
+
+def _component_table(top: Table, name: str) -> dict:
+    """The table ``[name]`` of a system's own component: {variable: scalar}, whose
+    names and types its FMU checks when the run sets them."""
+    table = top.table(name)
+    for variable, value in table.data.items():
+        if not isinstance(value, (bool, int, float, str)):
+            raise table.error(variable, f"{value!r} has the wrong type", "a number, string or boolean")
+    return dict(table.data)
 
 
 def _same(a, b) -> bool:
@@ -286,20 +314,22 @@ def _check_recorded(source: str, recorded: dict, values: dict) -> None:
 
 
 def _system(top: Table) -> str:
-    """The ``system`` key: a shipped system's name, or the path of a system structure file
-    (``.ssp`` or ``.xml``, relative to the working directory), which must exist."""
+    """The ``system`` key: a shipped system's name, the path of a system file (``.toml``,
+    as its absolute path, so that a recorded scenario runs from any folder) or of a system
+    structure file (``.ssp`` or ``.xml``); paths relative to the working directory, and
+    the file must exist."""
     value = top.data.get("system", Scenario.system)
-    allowed = (f"a system of harness/definition/systems ({', '.join(available_systems())}) or the path of an "
-               "SSP archive (.ssp) or OspSystemStructure.xml (.xml)")
+    allowed = (f"a system of harness/definition/systems ({', '.join(available_systems())}) or the path of a "
+               "system file (.toml), an SSP archive (.ssp) or an OspSystemStructure.xml (.xml)")
     if not isinstance(value, str):
         raise top.error("system", f"{value!r} has the wrong type", allowed)
     if value in available_systems():
         return value
-    if not is_structure_file(value):
+    if not (is_structure_file(value) or value.endswith(".toml")):
         raise top.error("system", f"{value!r} is not allowed", allowed)
     if not Path(value).is_file():
         raise top.error("system", f"no file {value!r}", allowed)
-    return value
+    return str(Path(value).resolve()) if value.endswith(".toml") else value
 
 
 def _merge(base: dict, data: dict) -> dict:

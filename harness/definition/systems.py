@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from semiactive.domain import STEP
+
 from harness.definition.config import ConfigError, Table, read_toml
 from harness.paths import SYSTEMS_DIR
 from harness.engine.system import FMU_PATH_ALLOWED, SCHEMES, Component, System, Wiring, fmu_path_problem, split
@@ -26,7 +28,12 @@ def available_systems() -> tuple[str, ...]:
 
 
 def load_system(name_or_path) -> System:
-    """Read a system by name (``harness/definition/systems/NAME.toml``) or from a file path.
+    """Read a system by name (``harness/definition/systems/NAME.toml``) or from a file path
+    (a ``.toml`` file, relative to the working directory).
+
+    A component's ``fmu`` is looked for beside the system file first, then in the FMU
+    directory the system runs with (``--fmus``): a user's system file can name the
+    project's FMUs and their own, kept with it.
 
     Raises
     ------
@@ -43,6 +50,8 @@ def load_system(name_or_path) -> System:
     top = Table(str(path), read_toml(path))
     top.only(("description", "scheme", "step", "connections", "components"))
 
+    folder = path.parent.resolve()              # of a user's system file, where its own FMUs may be
+    folder = folder if folder != SYSTEMS_DIR.resolve() else None
     wiring = Wiring()
     for i, item in enumerate(top.array("components", what="an array of [[components]] tables")):
         c = Table(str(path), item, f"components[{i}].")
@@ -55,7 +64,7 @@ def load_system(name_or_path) -> System:
         problem = fmu_path_problem(fmu)
         if problem:
             raise c.error("fmu", f"{fmu!r} {problem}", FMU_PATH_ALLOWED + ", relative to the FMU directory")
-        wiring.add_component(Component(name, fmu))
+        wiring.add_component(Component(name, fmu, folder if folder and (folder / fmu).is_file() else None))
     if not wiring.components:
         raise ConfigError(str(path), "components", "empty", "at least one [[components]] table")
 
@@ -73,5 +82,5 @@ def load_system(name_or_path) -> System:
 
     return System(name=path.stem, description=top.string("description", ""),
                   scheme=top.string("scheme", SCHEMES[0], SCHEMES),
-                  step=top.number("step", minimum=0.0, strict=True),
+                  step=top.number("step", STEP, minimum=0.0, strict=True),
                   components=tuple(wiring.components), connections=tuple(wiring.connections))

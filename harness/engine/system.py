@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from pathlib import Path
 
 
 #: Coupling schemes the master implements.
@@ -67,10 +68,16 @@ def split(qualified: str) -> tuple[str, str]:
 
 @dataclass(frozen=True)
 class Component:
-    """One FMU instance: its name in the system and its FMU file name."""
+    """One FMU instance: its name in the system, its FMU file name and the folder that
+    name is relative to (``base``; None: the FMU directory the system is run with)."""
 
     name: str
     fmu: str
+    base: Path | None = None
+
+    def path(self, fmu_dir) -> Path:
+        """The FMU file, in ``base`` or else in ``fmu_dir``."""
+        return (self.base if self.base is not None else Path(fmu_dir)) / self.fmu
 
 
 @dataclass(frozen=True)

@@ -163,7 +163,7 @@ def read_interfaces(system: System, fmu_dir) -> dict[str, Interface]:
     """The `Interface` of each component's FMU in ``fmu_dir``, by component name."""
     out = {}
     for c in system.components:
-        path = Path(fmu_dir) / c.fmu
+        path = c.path(fmu_dir)
         if not path.is_file():
             raise FileNotFoundError(f"component {c.name} of system {system.name}: no FMU {path}")
         out[c.name] = Interface.read(path)

@@ -39,8 +39,8 @@ def write_container_fmu(path, system: System, parameters: dict, fmu_dir, *, star
     path = Path(path)
     components, variables = {}, {}
     for c in system.components:
-        md = read_model_description(str(Path(fmu_dir) / c.fmu))
-        components[c.name] = CComponent(name=c.name, filename=Path(fmu_dir) / c.fmu, modelDescription=md)
+        md = read_model_description(str(c.path(fmu_dir)))
+        components[c.name] = CComponent(name=c.name, filename=c.path(fmu_dir), modelDescription=md)
         variables[c.name] = {v.name: v for v in md.modelVariables}
     container = _model_description(system, start, stop, description)
     mappings = _add_variables(container, system, parameters, components, variables)

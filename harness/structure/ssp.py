@@ -170,7 +170,7 @@ def write_ssp(path, system: System, parameters: dict, fmu_dir, *, start: float =
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         z.writestr(SSD_FILE, text)
         for c in system.components:
-            z.write(Path(fmu_dir) / c.fmu, f"resources/{c.fmu}", compress_type=zipfile.ZIP_STORED)
+            z.write(c.path(fmu_dir), f"resources/{c.fmu}", compress_type=zipfile.ZIP_STORED)
     tmp.replace(path)
     return path
 
