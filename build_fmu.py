@@ -49,7 +49,8 @@ DEFAULT_CACHE = HERE / "build" / "cache"
 #: The H-infinity designs the controller FMU ships, kept in the repository so that a
 #: default install builds the FMUs without python-control and slycot; made by
 #: ``python build_fmu.py --update-designs`` ([synthesis] extra), ``designs.json`` holding
-#: the synthesis key (`semiactive.synthesis.design_key`) each was made for
+#: the key each was made for (a synthesis's `semiactive.synthesis.design_key`, a reduced
+#: design's `semiactive.reduction.reduced_key`)
 #: (tests/test_controller.py checks they are this code's).
 DESIGNS_DIR = SOURCES / "designs"
 #: The forwarder every Linux FMU ships as its binary (`install_loader`).
@@ -124,15 +125,16 @@ def _stage_modules(script: Path, dest: Path) -> list[Path]:
 def _controller_designs(dest: Path, cache: Path, synthesize: bool = False) -> Path:
     """The H-infinity designs the controller FMU carries, as ``dest/controllers/*.npz``:
     the shipped ones (`DESIGNS_DIR`), or with ``synthesize`` those of a synthesis now
-    (through the cache ``cache``; needs the [synthesis] extra)."""
+    (through the cache ``cache``), the reduced ones reduced from it (needs the [synthesis]
+    extra)."""
     from HinfController import CONTROLLER_DIR
     from semiactive.domain import MATRIX_DESIGNS
     folder = dest / CONTROLLER_DIR
     folder.mkdir()
     for design in MATRIX_DESIGNS:
         if synthesize:
-            from semiactive import synthesis   # build time only: needs control and slycot
-            synthesis.cached_design(design, cache).save(folder / f"{design}.npz")
+            from semiactive import reduction   # build time only: needs control and slycot
+            reduction.matrix_design(design, cache).save(folder / f"{design}.npz")
         else:
             shutil.copyfile(DESIGNS_DIR / f"{design}.npz", folder / f"{design}.npz")
         log.info("design %s ready", design)
@@ -140,21 +142,23 @@ def _controller_designs(dest: Path, cache: Path, synthesize: bool = False) -> Pa
 
 
 def update_designs(cache: Path = DEFAULT_CACHE) -> dict[str, str]:
-    """Synthesise the H-infinity designs with this code and ship them: `DESIGNS_DIR`/*.npz
-    and ``designs.json`` (each design's `semiactive.synthesis.design_key`); returns the keys.
-    Needs the [synthesis] extra."""
+    """Synthesise the H-infinity designs with this code, reduce those of
+    `semiactive.reduction.REDUCED` (at their shipped orders), and ship them: `DESIGNS_DIR`/*.npz
+    and ``designs.json`` (each design's `semiactive.reduction.matrix_design_key`: the synthesis
+    key of a full design; for a reduced one its full design's key, the reduction code and the
+    order); returns the keys. Needs the [synthesis] extra."""
     if str(SOURCES) not in sys.path:
         sys.path.insert(0, str(SOURCES))
-    from semiactive import synthesis
+    from semiactive import reduction
     from semiactive.controller import DiscreteController
     from semiactive.domain import MATRIX_DESIGNS
 
     keys = {}
     for design in MATRIX_DESIGNS:
-        fresh, path = synthesis.cached_design(design, cache), DESIGNS_DIR / f"{design}.npz"
+        fresh, path = reduction.matrix_design(design, cache), DESIGNS_DIR / f"{design}.npz"
         if not (path.is_file() and DiscreteController.load(path).same_as(fresh)):   # no churn in git
             fresh.save(path)
-        keys[design] = synthesis.design_key(synthesis.design_inputs(design))
+        keys[design] = reduction.matrix_design_key(design)
     (DESIGNS_DIR / "designs.json").write_text(json.dumps(keys, indent=1, sort_keys=True) + "\n")
     return keys
 

@@ -1,16 +1,18 @@
-"""HinfController.fmu: the paper's semi-active controller, passive or H-infinity (docs/controller.md).
+"""HinfController.fmu: the paper's semi-active controller, passive or H-infinity, and the
+simple laws it is compared with, skyhook and SH-ADD (docs/controller.md).
 
 The H-infinity designs travel inside the FMU as data (``resources/controllers/*.npz``,
-written by build_fmu.py from ``semiactive.synthesis``), so the FMU needs numpy only.
+written by build_fmu.py from ``semiactive.synthesis``), so the FMU needs numpy only; the
+laws are code (``semiactive.baselines``).
 """
 from pathlib import Path
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
+from semiactive import baselines, fmi
 from semiactive.controller import V_EPS, V_EPS_RANGE, DiscreteController, HinfRuntime, PassiveController
-from semiactive import fmi
-from semiactive.domain import DESIGNS, STEP, WHEELS
+from semiactive.domain import DESIGNS, LAW_DESIGNS, MATRIX_DESIGNS, STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
 from semiactive.parameters import FLAT_FIELDS, DamperParams, PlantParams, check_plant_params
 
@@ -28,7 +30,8 @@ def _damper(name: str, description: str) -> Variable:
 
 VARIABLES = (
     Variable("design", "parameter", "passive", "",
-             f"controller: {', '.join(DESIGNS)} (passive = constant C_f front, C_r rear)"),
+             f"controller: {', '.join(DESIGNS)} (passive = constant C_f front, C_r rear; "
+             "skyhook, sh_add: the simple laws of docs/controller.md)"),
     _damper("C_f", "passive front damping; the H-infinity force adds to it"),
     _damper("C_r", "passive rear damping; the H-infinity force adds to it"),
     _damper("c_min", "lowest damping coefficient commanded"),
@@ -36,13 +39,18 @@ VARIABLES = (
     Variable("v_eps", "parameter", V_EPS, "m/s",
              "stroke velocity below which the converter fades its force command out",
              min=V_EPS_RANGE[0], max=V_EPS_RANGE[1]),
+    *(Variable(name, "parameter", default, unit, text, min=lo, max=hi)
+      for name, (default, (lo, hi), unit, text) in baselines.PARAMETERS.items()),
 ) + tuple(Variable(f"a_z{i}", "input", 0.0, "m/s2", f"body vertical acceleration above the {w} wheel")
           for i, w in enumerate(WHEELS, 1)) \
   + tuple(Variable(f"v_s{i}", "input", 0.0, "m/s", f"{w} suspension stroke velocity")
           for i, w in enumerate(WHEELS, 1)) \
   + tuple(Variable(f"c_cmd{i}", "output", 0.0, "N.s/m", f"damping-coefficient command of the {w} damper")
           for i, w in enumerate(WHEELS, 1)) \
-  + tuple(Variable(f"F_cmd{i}", "output", 0.0, "N", f"H-infinity actuator-force command at the {w} corner")
+  + tuple(Variable(f"F_cmd{i}", "output", 0.0, "N",
+                   f"force command at the {w} corner: H-infinity, the actuator force on the body added to "
+                   "the passive damping's; skyhook, sh_add: the damper force c_cmd * v_s asked for "
+                   "(> 0 resisting extension)")
           for i, w in enumerate(WHEELS, 1))
 
 
@@ -58,7 +66,7 @@ def parameter_problems(values, designs_available) -> list[str]:
     problems = []
     if values["design"] not in DESIGNS:
         problems.append(f"design = {values['design']!r} is not allowed: one of {', '.join(DESIGNS)}")
-    elif values["design"] != "passive" and values["design"] not in designs_available:
+    elif values["design"] in MATRIX_DESIGNS and values["design"] not in designs_available:
         problems.append(f"design = {values['design']!r}: this FMU was built without it")
     problems += check_plant_params(PlantParams().with_values(**{n: values[n] for n in _DAMPER_PARAMETERS}))
     return problems
@@ -66,11 +74,12 @@ def parameter_problems(values, designs_available) -> list[str]:
 
 @fmi.slave
 class HinfController(Fmi2Slave):
-    """Thin adapter over `semiactive.controller`: measurements in, damping commands out."""
+    """Thin adapter over `semiactive.controller` and `semiactive.baselines`: measurements
+    in, damping commands out."""
 
     author = "semiactive-suspension"
     description = ("Disturbance-accommodating H-infinity semi-active suspension controller with "
-                   "linear-bilinear converter, or passive damping")
+                   "linear-bilinear converter, passive damping, or the skyhook and SH-ADD laws")
     default_experiment = DefaultExperiment(start_time=0.0, stop_time=20.0, step_size=STEP)
     step_multiple, max_step = STEP, MAX_STEP
 
@@ -99,6 +108,9 @@ class HinfController(Fmi2Slave):
         c_passive = (t["C_f"], t["C_f"], t["C_r"], t["C_r"])
         if t["design"] == "passive":
             self.controller = PassiveController(c_passive)
+        elif t["design"] in LAW_DESIGNS:
+            self.controller = baselines.law_runtime(t["design"], c_passive, t["c_min"], t["c_max"], STEP,
+                                                    **{name: t[name] for name in baselines.PARAMETERS})
         else:
             design = DiscreteController.load(folder / f"{t['design']}.npz")
             self.controller = HinfRuntime(design, c_passive, t["c_min"], t["c_max"], t["v_eps"])

@@ -6,7 +6,7 @@ from semiactive import fmi
 from semiactive.domain import DEFAULT_SPEED, FADE_IN, STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
 from semiactive.parameters import FLAT_FIELDS
-from semiactive.road import FADE_IN_RANGE, PHASES, ROAD_CLASSES, SEED_RANGE, RoadInput, RoadProfile
+from semiactive.road import AMPLITUDES, FADE_IN_RANGE, PHASES, ROAD_CLASSES, SEED_RANGE, RoadInput, RoadProfile
 
 #: The plant's speed range; the wheelbase that of l_f + l_r.
 SPEED_RANGE = FLAT_FIELDS["V"][1].metadata["range"]
@@ -16,14 +16,20 @@ VARIABLES = (
     Variable("V", "parameter", DEFAULT_SPEED, "m/s", "forward speed", min=SPEED_RANGE[0], max=SPEED_RANGE[1]),
     Variable("road_class", "parameter", "C", "", f"ISO 8608 road class, one of {', '.join(ROAD_CLASSES)}"),
     Variable("phase", "parameter", "coordinate", "", f"right track relative to left: {' or '.join(PHASES)}"),
-    Variable("seed", "parameter", 1, "", "seed of the random phases; the same seed gives the same road",
+    Variable("seed", "parameter", 1, "",
+             "seed of the random phases (and amplitudes); the same seed gives the same road",
              min=SEED_RANGE[0], max=SEED_RANGE[1]),
     Variable("wheelbase", "parameter", 2.8, "m", "front-to-rear axle distance L; rear delay L / V",
              min=WHEELBASE_RANGE[0], max=WHEELBASE_RANGE[1]),
     Variable("fade_in", "parameter", FADE_IN, "m", "distance over which the road rises from flat to the profile",
              min=FADE_IN_RANGE[0], max=FADE_IN_RANGE[1]),
 ) + tuple(Variable(f"z_r{i}", "output", 0.0, "m", f"road height under the {w} wheel")
-          for i, w in enumerate(WHEELS, 1))
+          for i, w in enumerate(WHEELS, 1)) + (
+    # Last, so that the variables before it keep their value references.
+    Variable("amplitudes", "parameter", "fixed", "",
+             f"ISO 8608 line amplitudes, one of {', '.join(AMPLITUDES)}: fixed (exact, only the phases random) "
+             "or random (Rayleigh with the same mean square: a Gaussian road)"),
+)
 
 
 @fmi.slave
@@ -52,7 +58,7 @@ class Road(Fmi2Slave):
         (`VariableTable`); the parameters' problems."""
         t = self.table
         try:
-            profile = RoadProfile.iso8608(t["road_class"], seed=t["seed"])
+            profile = RoadProfile.iso8608(t["road_class"], seed=t["seed"], amplitudes=t["amplitudes"])
             self.road = RoadInput(profile, t["V"], t["wheelbase"], t["phase"], t["fade_in"])
         except ValueError as error:      # the message names the parameter, value and range
             return [str(error)]

@@ -2,10 +2,11 @@
 import numpy as np
 import pytest
 
-from semiactive import controller as controller_module, synthesis
+from semiactive import controller as controller_module, reduction, synthesis
 from semiactive.closed_loop import simulate
 from semiactive.controller import (DiscreteController, HinfRuntime, PassiveController,
                                    linear_bilinear)
+from semiactive.domain import MATRIX_DESIGNS
 from semiactive.iso2631 import weighted_rms
 from semiactive.parameters import PlantParams
 from semiactive.plant import DiscretePlant
@@ -230,3 +231,43 @@ def test_the_shipped_designs_are_this_codes_synthesis(controllers, design):
     assert shipped.gamma == pytest.approx(fresh.gamma, rel=1e-9)
     for name in ("A", "B", "C", "D"):
         np.testing.assert_allclose(getattr(shipped, name), getattr(fresh, name), rtol=1e-9, atol=1e-12)
+
+
+def _frequency_response(c: DiscreteController, f_hz) -> np.ndarray:
+    """The discrete controller's response (len(f_hz), 4, 4) on the unit circle."""
+    z = np.exp(2j * np.pi * np.asarray(f_hz) * c.dt)
+    X = np.linalg.solve(z[:, None, None] * np.eye(c.order) - c.A, np.broadcast_to(c.B, (z.size, *c.B.shape)))
+    return c.C @ X + c.D
+
+
+@pytest.mark.parametrize("name", tuple(reduction.REDUCED))
+def test_the_shipped_reduced_designs_are_this_codes_reduction(controllers, name):
+    """A reduced design in fmu_src/designs is keyed by its full design's synthesis key, the
+    reduction code and its order (`reduction.reduced_key`), and is the reduction of this
+    code's synthesis. Compared as transfer functions, 0.01-500 Hz: a balanced basis is
+    defined up to the signs of its states, which another BLAS may flip; 1e-9 of the peak
+    gain, as for the full designs."""
+    import json
+    from pathlib import Path
+
+    designs = Path(__file__).resolve().parents[1] / "fmu_src" / "designs"
+    keys = json.loads((designs / "designs.json").read_text())
+    assert set(keys) == set(MATRIX_DESIGNS)
+    full_key = synthesis.design_key(synthesis.design_inputs(reduction.REDUCED[name].full))
+    assert keys[name] == reduction.reduced_key(name, full_key) == reduction.matrix_design_key(name), \
+        "the shipped reduced design is stale: python build_fmu.py --update-designs"
+    shipped = DiscreteController.load(designs / f"{name}.npz")
+    fresh = reduction.reduced_design(name, controllers[reduction.REDUCED[name].full])
+    assert shipped.order == fresh.order == reduction.REDUCED[name].order
+    f = np.geomspace(0.01, 500.0, 300)
+    H = _frequency_response(fresh, f)
+    np.testing.assert_allclose(_frequency_response(shipped, f), H, rtol=0, atol=1e-9 * np.abs(H).max())
+
+
+def test_a_reduced_key_changes_with_its_full_design_and_order(monkeypatch):
+    name = next(iter(reduction.REDUCED))
+    key = reduction.reduced_key(name, "a" * 64)
+    assert reduction.reduced_key(name, "b" * 64) != key
+    spec = reduction.REDUCED[name]
+    monkeypatch.setitem(reduction.REDUCED, name, reduction.Reduced(spec.full, spec.order + 1))
+    assert reduction.reduced_key(name, "a" * 64) != key

@@ -7,7 +7,7 @@ from semiactive.parameters import DamperParams, PlantParams
 from semiactive.plant import (C_STATE, N_PLANT_STATES, PLANT_OUTPUT_INDEX, DiscretePlant,
                               damper_rate, plant_rhs)
 from semiactive.road import RoadInput, RoadProfile
-from semiactive.vehicle import State, V_S_OUT, vehicle_equations, vehicle_model
+from semiactive.vehicle import State, V_S_OUT, static_wheel_loads, vehicle_equations, vehicle_model
 
 DT = 1e-3   # s, the co-simulation exchange step
 
@@ -206,3 +206,104 @@ def test_body_above_each_wheel_is_at_rest_at_the_static_equilibrium():
     assert np.all(Y[:, rows] == 0.0)
     plant.reset(damping=(5000.0, 100.0, 3000.0, 800.0))
     assert np.all(plant.y[rows] == 0.0)
+
+
+# -- Tires that leave the road (docs/model.md §13) -------------------------------------------
+
+def bump(x, height=0.1, length=1.0, start=5.0):
+    """m, a cosine bump of ``height`` over ``length`` from ``start`` (x in m)."""
+    s = (x - start) / length
+    return np.where((s > 0) & (s < 1), height * 0.5 * (1 - np.cos(2 * np.pi * s)), 0.0)
+
+
+def bump_road(p, n, left_only=False):
+    """(n, 4) road heights at the end of each step: the bump under the front, then the
+    rear wheels (both tracks, or the left one only)."""
+    x = p.V * (np.arange(n) + 1) * DT
+    front, rear = bump(x), bump(x - p.vehicle.wheelbase)
+    right = 0.0 if left_only else 1.0
+    return np.stack([front, right * front, rear, right * rear], axis=1)
+
+
+def tire_loads_from_the_wheels(p, Y):
+    """N, (n - 1, 4) total tire load per step from each wheel's momentum balance, read off
+    the outputs (not the plant's tire law): M_t dv_u/dt = F_tire - F_static - K z_s - F_d
+    over a step, the suspension forces averaged by the trapezoidal rule."""
+    v = p.vehicle
+    rows = {s: [PLANT_OUTPUT_INDEX[f"{s}{i}"] for i in (1, 2, 3, 4)] for s in ("v_b", "v_s", "z_s", "F_d")}
+    dz_u = Y[:, rows["v_b"]] - Y[:, rows["v_s"]]
+    susp = np.array([v.K_f, v.K_f, v.K_r, v.K_r]) * Y[:, rows["z_s"]] + Y[:, rows["F_d"]]
+    return static_wheel_loads(p) + v.M_t * np.diff(dz_u, axis=0) / DT - 0.5 * (susp[1:] + susp[:-1])
+
+
+def geometric_loads(p, Y):
+    """N, F_static + K_t z_t: the linear tire's load, < 0 in tension, <= 0 off the road."""
+    z_t = Y[:, [PLANT_OUTPUT_INDEX[f"z_t{i}"] for i in (1, 2, 3, 4)]]
+    return static_wheel_loads(p) + p.vehicle.K_t * z_t
+
+
+def test_liftoff_changes_nothing_while_every_tire_is_loaded():
+    p = PlantParams()
+    n = 3000
+    road = RoadInput(RoadProfile.iso8608("C", seed=2), p.V, p.vehicle.wheelbase, "antiphase")
+    # Commands between 500 and 5000 N s/m (c_max switching pulls tires into tension here).
+    z_r, c_cmd = road.heights_array((np.arange(n) + 1) * DT), 500.0 + 0.45 * switching_commands(n)
+    Y = run(DiscretePlant(p, DT), z_r, c_cmd)
+    assert geometric_loads(p, Y).min() > 0.1 * static_wheel_loads(p).min()     # never lifts (measured 0.25)
+    assert np.array_equal(run(DiscretePlant(p.with_values(tire_liftoff=True), DT), z_r, c_cmd), Y)    # bit for bit
+
+
+def test_a_high_bump_lifts_the_wheels_and_their_tires_never_pull():
+    p = PlantParams()
+    n = 1500
+    z_r, c_cmd = bump_road(p, n), np.tile(p.damper.passive, (n, 1))
+    linear, liftoff = run(DiscretePlant(p, DT), z_r, c_cmd), run(DiscretePlant(p.with_values(tire_liftoff=True), DT), z_r, c_cmd)
+    F_static = static_wheel_loads(p)
+    # The linear tire pulls the thrown-up wheel back with over -2 F_static (measured -21.5 kN).
+    assert tire_loads_from_the_wheels(p, linear).min() < -2 * F_static.max()
+    loads = tire_loads_from_the_wheels(p, liftoff)
+    off = geometric_loads(p, liftoff) <= 0
+    airborne = off[1:] & off[:-1]                       # steps spent in the air
+    assert airborne[:, 0].sum() > 20 and airborne[:, 2].sum() > 20        # tens of ms in the air
+    # Never pulling, and none in the air: 1 % of the static load covers the trapezoidal
+    # average of the suspension force over a step (measured: 7 N, 0.13 %).
+    assert loads.min() > -0.01 * F_static.min()
+    assert np.abs(loads[airborne]).max() < 0.01 * F_static.min()
+
+
+def test_a_lifted_tire_has_no_side_force():
+    p = PlantParams()
+    n = 1500
+    z_r, c_cmd = bump_road(p, n, left_only=True), np.tile(p.damper.passive, (n, 1))
+    F_y = [PLANT_OUTPUT_INDEX[f"F_y{i}"] for i in (1, 2, 3, 4)]
+    linear, liftoff = run(DiscretePlant(p, DT), z_r, c_cmd), run(DiscretePlant(p.with_values(tire_liftoff=True), DT), z_r, c_cmd)
+    airborne = geometric_loads(p, liftoff) <= 0
+    assert airborne[:, 0].any() and not airborne[:, 1].any()             # the left wheels only
+    assert np.all(liftoff[:, F_y][airborne] == 0.0)
+    assert np.abs(linear[:, F_y][airborne]).min() > 0.0 and np.abs(liftoff[:, F_y[1]]).max() > 10.0
+
+
+def test_liftoff_agrees_with_a_tight_solve_ivp_solution():
+    # On both tracks the bump excites no lateral motion (F_y cancels in every sum), so the
+    # vertical motion is the plant's continuous equations with the tire law max(0, load),
+    # written here on its own.
+    p = PlantParams()
+    n = 1000
+    z_r, c_cmd = bump_road(p, n), np.tile(p.damper.passive, (n, 1))
+    Y = run(DiscretePlant(p.with_values(tire_liftoff=True), DT), z_r, c_cmd)
+    lin, lift = vehicle_model(p), static_wheel_loads(p) / p.vehicle.K_t
+
+    def rhs(t, x, z_r_k):       # the road pushes only: below the wheel by more than lift, no load
+        felt = np.where(z_r_k - x[:4] < -lift, x[:4] - lift, z_r_k)
+        return plant_rhs(t, x, felt, c_cmd[0], 0.0, lin, p)
+    x = np.zeros(N_PLANT_STATES)
+    x[C_STATE] = p.damper.passive
+    z_u = np.empty((n, 4))
+    for k in range(n):
+        x = solve_ivp(rhs, (0.0, DT), x, method="DOP853", rtol=1e-10, atol=1e-13, args=(z_r[k],)).y[:, -1]
+        z_u[k] = x[:4]
+    rows = [PLANT_OUTPUT_INDEX[f"{s}{i}"] for s in ("z_b", "z_s") for i in (1, 2, 3, 4)]
+    plant_z_u = Y[:, rows[:4]] - Y[:, rows[4:]]
+    # The bound of the plant's own accuracy test (1 %), on the wheel travel over the bump.
+    error = np.sqrt(np.mean((plant_z_u - z_u) ** 2) / np.mean(z_u ** 2))
+    assert error <= 0.01, f"relative RMS error of z_u {error:.2%}"

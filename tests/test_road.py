@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from scipy import signal
+from scipy import signal, stats
 
 from semiactive.road import (
     PHASES,
@@ -166,3 +166,73 @@ def test_fade_in_starts_flat_and_reaches_the_profile(profile_c):
     assert np.array_equal(z[reached], z_full[reached])
     ramp = z[1:, 0] / np.where(z_full[1:, 0] == 0, 1, z_full[1:, 0])
     assert np.all((ramp >= 0.0) & (ramp <= 1.0))
+
+
+# -- Random amplitudes (ISO 8608 allows random amplitudes as well as random phases) -------
+
+SEEDS = range(1, 41)
+#: Six bands, a factor 10**0.5 each, over the generated 0.01-10 cycle/m.
+BANDS = np.geomspace(0.01, 10.0, 7)
+
+
+def line_psd(profile: RoadProfile):
+    """The profile's own lines n_k inside 0.01-10 cycle/m and its periodogram there [m^3]
+    (one whole period: each line's estimate is exactly its amplitude^2 / (2 dn))."""
+    z, dn = profile.z, 1.0 / profile.length
+    n_k = np.arange(z.size // 2 + 1) * dn
+    inside = (n_k >= 0.01) & (n_k <= 10.0)
+    return n_k[inside], ((2.0 * np.abs(np.fft.rfft(z)) / z.size) ** 2 / (2.0 * dn))[inside]
+
+
+def test_fixed_amplitudes_are_the_default_and_random_ones_are_refused_unless_named():
+    assert np.array_equal(RoadProfile.iso8608("C", seed=4).z, RoadProfile.iso8608("C", seed=4, amplitudes="fixed").z)
+    with pytest.raises(ValueError, match=r"amplitudes='rayleigh' .*fixed, random"):
+        RoadProfile.iso8608("C", seed=4, amplitudes="rayleigh")
+
+
+def test_random_amplitudes_keep_the_seed_s_phases_and_reproduce():
+    fixed, random = (RoadProfile.iso8608("C", seed=9, amplitudes=a) for a in ("fixed", "random"))
+    assert np.array_equal(random.z, RoadProfile.iso8608("C", seed=9, amplitudes="random").z)
+    X, Y = np.fft.rfft(fixed.z), np.fft.rfft(random.z)
+    lines = np.abs(X) > 1e-9 * np.abs(X).max()
+    # the same phase on every line (1e-9 rad: FFT rounding), another amplitude
+    np.testing.assert_allclose(np.angle(Y[lines] / X[lines]), 0.0, atol=1e-9)
+    assert not np.allclose(np.abs(Y[lines]), np.abs(X[lines]), rtol=0.01)
+
+
+def test_random_amplitudes_give_the_iso_psd_on_average_with_exponential_scatter():
+    ratios = []
+    for seed in SEEDS:
+        n_k, gd = line_psd(RoadProfile.iso8608("C", seed=seed, amplitudes="random"))
+        ratios.append(gd / displacement_psd(n_k, "C"))
+    ratios = np.array(ratios)                      # (seeds, lines): R_k^2, Exp(1) under ISO 8608
+    for lo, hi in zip(BANDS[:-1], BANDS[1:]):
+        band = ratios[:, (n_k >= lo) & (n_k < hi)].mean(axis=1)      # per realisation
+        mean, half = band.mean(), stats.t.ppf(0.999, band.size - 1) * band.std(ddof=1) / np.sqrt(band.size)
+        # 99.8 % CI of the mean over the realisations (0.2 % per band, six bands) holds 1
+        assert abs(mean - 1.0) < half, (lo, hi, mean, half)
+    # Each line's scatter is exponential (Rayleigh amplitude): std 1, P(R^2 < 1) = 1 - 1/e;
+    # 0.01: > 6 standard errors of these 40 x 26 188 draws.
+    assert ratios.std() == pytest.approx(1.0, abs=0.01)
+    assert np.mean(ratios < 1.0) == pytest.approx(1.0 - np.exp(-1.0), abs=0.01)
+
+
+def test_random_amplitudes_make_each_realisation_s_mean_square_vary_as_predicted():
+    def mean_squares(amplitudes):
+        return np.array([np.mean(RoadProfile.iso8608("C", seed=s, amplitudes=amplitudes).z ** 2) for s in SEEDS])
+    fixed, random = mean_squares("fixed"), mean_squares("random")
+    # Fixed: every seed has the same lines, so the same mean square (Parseval; FFT rounding).
+    assert fixed.std() < 1e-12 * fixed.mean()
+    # Random: ms = sum_k w_k R_k^2 with w_k = Gd(n_k) dn, so E = sum w_k (the fixed value) and
+    # relative std sqrt(sum w_k^2) / sum w_k (Var R^2 = 1): 0.11 here.
+    profile = RoadProfile.iso8608("C", seed=1)
+    n_k, _ = line_psd(profile)
+    w = displacement_psd(n_k, "C") / profile.length
+    predicted = np.sqrt(np.sum(w ** 2)) / np.sum(w)
+    assert predicted > 0.05
+    rel = random.std(ddof=1) / fixed.mean()
+    dof = len(SEEDS) - 1          # 99.8 % chi-square interval of a sample std (near-normal: ~80 effective lines)
+    lo, hi = np.sqrt(stats.chi2.ppf([0.001, 0.999], dof) / dof)
+    assert lo * predicted < rel < hi * predicted, (rel, predicted)
+    mean_half = stats.t.ppf(0.999, dof) * random.std(ddof=1) / np.sqrt(len(SEEDS))
+    assert abs(random.mean() - fixed.mean()) < mean_half

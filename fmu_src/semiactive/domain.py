@@ -7,10 +7,12 @@ per-wheel variable (``z_r1``, ``a_z1``, ``c_cmd1``, ...) follows that order.
 #: The four corners, in wheel-number order (1..4).
 WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 #: The designs HinfController runs from matrices shipped with it (fmu_src/designs/*.npz):
-#: the paper's two H-infinity designs, with and without the suspension model.
-MATRIX_DESIGNS = ("hinf_susp", "hinf_nosusp")
-#: The designs that are a control law in the FMU's code, no matrices.
-LAW_DESIGNS = ()
+#: the paper's two H-infinity designs, with and without the suspension model, and their
+#: balanced truncations (`semiactive.reduction`).
+MATRIX_DESIGNS = ("hinf_susp", "hinf_nosusp", "hinf_susp_reduced", "hinf_nosusp_reduced")
+#: The designs that are a control law in the FMU's code, no matrices: semi-active
+#: skyhook and mixed skyhook-ADD (`semiactive.baselines`).
+LAW_DESIGNS = ("skyhook", "sh_add")
 #: The controller designs: passive damping, then the others (docs/controller.md).
 DESIGNS = ("passive", *MATRIX_DESIGNS, *LAW_DESIGNS)
 #: Right track relative to the left (paper Sec. 3.2): equal, or opposite.

@@ -58,6 +58,13 @@ class VehicleParams:
         return self.l_f + self.l_r
 
     @property
+    def corner_body_masses(self) -> tuple[float, float, float, float]:
+        """kg, the body mass each corner carries (1 FL, 2 FR, 3 RL, 4 RR): the lever rule
+        about the CoG (l_f, l_r), half per wheel (the CoG on the centre line)."""
+        front, rear = self.M_b * self.l_r / (2.0 * self.wheelbase), self.M_b * self.l_f / (2.0 * self.wheelbase)
+        return (front, front, rear, rear)
+
+    @property
     def total_mass(self) -> float:
         """kg, m = M_b + 4 M_t, the mass of the lateral equation (paper Eq. 1)."""
         return self.M_b + 4.0 * self.M_t
@@ -131,6 +138,9 @@ class PlantParams:
     use_suspension_model: bool = _param(
         True, "", "true: tire slip includes toe change (Table 2 A) and scuff (B) from suspension "
         "stroke, the paper's suspension model; false: the general model without them")
+    tire_liftoff: bool = _param(
+        False, "", "true: a tire that would be in tension leaves the road, without load or side force "
+        "(model.md §13); false: the paper's linear tire, which also pulls")
 
     def with_values(self, **values) -> "PlantParams":
         """A copy with fields changed by their flat names, e.g. ``with_values(V=33.3, K_f=30e3)``."""
@@ -178,7 +188,7 @@ def check_plant_params(p: PlantParams) -> list[str]:
     problems = []
     for name, value in p.flat().items():
         _, f = FLAT_FIELDS[name]
-        if name != "use_suspension_model":
+        if not isinstance(f.default, bool):
             problems.append(range_problem(name, value, *f.metadata["range"], f.metadata["unit"]))
     problems = [problem for problem in problems if problem]
     d = p.damper

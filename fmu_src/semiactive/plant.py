@@ -20,8 +20,8 @@ from scipy.linalg import expm
 
 from .domain import WHEELS
 from .parameters import PlantParams
-from .vehicle import (DELTA_IN, F_IN, N_STATES, OUTPUT_INFO, OUTPUT_NAMES, V_S_OUT, Z_R_IN,
-                      LinearModel, vehicle_model)
+from .vehicle import (DELTA_IN, F_IN, F_Y, N_STATES, OUTPUT_INFO, OUTPUT_NAMES, V_S_OUT, Z_R_IN, Z_U,
+                      LinearModel, contact_road, static_wheel_loads, vehicle_model)
 
 #: Damper lag states follow the 20 vehicle states.
 C_STATE = slice(N_STATES, N_STATES + 4)
@@ -77,6 +77,10 @@ class DiscretePlant:
 
     def __init__(self, p: PlantParams, dt: float, outputs=PLANT_OUTPUT_NAMES):
         self.p, self.dt, self.outputs = p, float(dt), tuple(outputs)
+        # p.tire_liftoff: a tire that would be in tension leaves the road instead, with no
+        # load and no side force (`_step_held_liftoff`, docs/model.md §13); else the
+        # paper's linear tire, which also pulls (the step path is then the same as ever).
+        self.tire_liftoff = p.tire_liftoff
         lin = vehicle_model(p)
         n, nx = N_STATES, N_PLANT_STATES
         w = damper_rate(p)
@@ -131,7 +135,24 @@ class DiscretePlant:
         self._w_predictor = self._w[:nx + 13]
         self._x, self._c, self._v = self._r[:nx], self._r[C_STATE], self._r[nx:]
         self.y = np.zeros(len(self.outputs))
+        if self.tire_liftoff:
+            self._init_liftoff(A, B_hold, v_s)
         self.reset()
+
+    def _init_liftoff(self, A, B_hold, v_s) -> None:
+        """The matrices of `_step_held_liftoff`: its road heights rise linearly over a
+        step (first-order hold, as the damper forces), by the expm of
+        [[A, B_r, 0], [0, 0, I/dt], [0, 0, 0]] * dt, whose corner block maps the rise."""
+        nx = N_PLANT_STATES
+        M = np.zeros((nx + 8, nx + 8))
+        M[:nx, :nx] = A
+        M[:nx, nx:nx + 4] = B_hold[:, 0:4]
+        M[nx:nx + 4, nx + 4:] = np.eye(4) / self.dt
+        gamma1 = expm(M * self.dt)[:nx, nx + 4:]
+        self._step_road = np.ascontiguousarray(np.vstack([gamma1, v_s @ gamma1]))   # [x+, v_s+] per rise
+        self._static = static_wheel_loads(self.p)
+        self._lift = self._static / self.p.vehicle.K_t      # static tire deflections
+        self.step_held = self._step_held_liftoff           # the instance's step path
 
     def reset(self, damping=None) -> None:
         """Back to the static equilibrium with the given (default: passive) coefficients."""
@@ -191,6 +212,38 @@ class DiscretePlant:
         dF_d -= self._F_d
         np.dot(self._step, w, out=r)
         w[:N_PLANT_STATES] = self._x
+        np.multiply(self._c, self._v, out=self._F_d)
+        np.dot(self._out, w, out=self.y)
+
+    def _step_held_liftoff(self, u: list) -> None:
+        """`step_held` with tires that leave the road (docs/model.md §13).
+
+        A tire acts against `contact_road`: the road itself while the tire is loaded,
+        else the height where it carries no load. That road is evaluated at the start of
+        the step and, for the corrector, at the predicted end, and rises linearly in
+        between (like the damper forces). A tire without load at the end of the step
+        loses its side force (the F_y state is set to zero: no load, no grip); it builds
+        up again through the lag of Eq. 5 once the tire is back on the road. The outputs
+        keep the geometric z_t = z_r - z_u.
+        """
+        lo, hi = self._c_min, self._c_max
+        for i in range(4, 8):
+            c = u[i]
+            u[i] = lo if c < lo else hi if c > hi else c
+        self._held[:] = u
+        w, r, dF_d = self._w, self._r, self._dF_d
+        z_r = np.array(u[:4])
+        felt = self._held[:4]                  # the held road heights, as the tires feel them
+        felt[:] = contact_road(z_r, w[Z_U], self._lift)
+        np.dot(self._predictor, self._w_predictor, out=r)
+        np.multiply(self._c, self._v, out=dF_d)
+        dF_d -= self._F_d
+        rise = contact_road(z_r, r[Z_U], self._lift) - felt
+        np.dot(self._step, w, out=r)
+        r += self._step_road @ rise
+        w[:N_PLANT_STATES] = self._x
+        felt[:] = z_r
+        w[F_Y][self._static + self.p.vehicle.K_t * (z_r - w[Z_U]) <= 0.0] = 0.0
         np.multiply(self._c, self._v, out=self._F_d)
         np.dot(self._out, w, out=self.y)
 

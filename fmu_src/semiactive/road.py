@@ -4,11 +4,14 @@ The module depends on numpy only because it is bundled inside the road FMU.
 
 A profile is generated once on a uniform spatial grid by inverse real FFT: every
 spectral line k/length inside [n_min, n_max] gets the exact ISO 8608 amplitude
-sqrt(2 Gd(n_k) dn) and a uniform random phase.  Fixing the amplitudes (instead of
-drawing Rayleigh amplitudes) leaves the phases as the only randomness, so any
-seed reproduces the class PSD exactly on the profile's own frequency lines.  The
-FFT makes the profile periodic over its length, which lets it be evaluated at any
-distance x, including the negative x the rear axle sees at start-up.
+sqrt(2 Gd(n_k) dn) and a uniform random phase.  Fixing the amplitudes (the default,
+``amplitudes="fixed"``) leaves the phases as the only randomness, so any seed
+reproduces the class PSD exactly on the profile's own frequency lines.  With
+``amplitudes="random"`` each line's amplitude is drawn as well, Rayleigh-distributed
+with the same mean square, which makes the coefficients complex Gaussian and the
+profile a Gaussian random process (both are ISO 8608 generation methods; docs/model.md
+§7).  The FFT makes the profile periodic over its length, which lets it be evaluated
+at any distance x, including the negative x the rear axle sees at start-up.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ SEED_RANGE = (0, 2**31 - 1)
 #: m, fade-in distances the Road FMU takes (0: no fade-in).
 FADE_IN_RANGE = (0.0, 1e4)
 _PHASE_SIGN = {"coordinate": 1.0, "antiphase": -1.0}  # z_right = sign * z_left
+#: How the line amplitudes are chosen: exact ISO 8608 values, or random with that mean square.
+AMPLITUDES = ("fixed", "random")
 
 
 def _require(ok: bool, name: str, value: object, allowed: str) -> None:
@@ -121,6 +126,7 @@ class RoadProfile:
         dx: float = 0.01,
         n_min: float = 0.01,
         n_max: float = 10.0,
+        amplitudes: str = "fixed",
     ) -> RoadProfile:
         """Generate a random profile with an ISO 8608 class spectrum.
 
@@ -139,6 +145,12 @@ class RoadProfile:
         n_min, n_max : float, default 0.01, 10.0
             Band of spatial frequencies given energy [cycle/m];
             0 < n_min < n_max <= 1/(2 dx).
+        amplitudes : str, default "fixed"
+            One of ``AMPLITUDES``. "fixed": every line has the amplitude
+            sqrt(2 Gd(n_k) dn), only the phases are random. "random": that amplitude
+            times a Rayleigh factor of unit mean square, drawn after the phases from
+            the same generator (so a seed keeps its phases): the mean PSD is the same,
+            each realisation's scatters.
 
         Returns
         -------
@@ -148,9 +160,11 @@ class RoadProfile:
         Raises
         ------
         ValueError
-            On an unknown class or a non-positive / inconsistent length, dx or band.
+            On an unknown class or amplitude option or a non-positive / inconsistent
+            length, dx or band.
         """
         gd_n0 = class_psd_level(road_class)
+        _require(amplitudes in AMPLITUDES, "amplitudes", amplitudes, ", ".join(AMPLITUDES))
         _require(np.isfinite(dx) and dx > 0, "dx", dx, "finite spacing > 0 m")
         _require(np.isfinite(length) and length >= 2 * dx, "length", length, f"finite length >= 2*dx = {2 * dx} m")
         nyquist = 0.5 / dx
@@ -163,7 +177,12 @@ class RoadProfile:
         n_k = np.arange(n_points // 2 + 1) * dn
         lines = np.flatnonzero((n_k >= n_min) & (n_k <= n_max))  # excludes DC: zero mean
         amplitude = np.sqrt(2.0 * gd_n0 * (n_k[lines] / N0) ** -WAVINESS * dn)
-        phase = np.random.default_rng(seed).uniform(0.0, 2.0 * np.pi, lines.size)
+        rng = np.random.default_rng(seed)
+        phase = rng.uniform(0.0, 2.0 * np.pi, lines.size)
+        if amplitudes == "random":
+            # Rayleigh of scale 1/sqrt(2): E[R^2] = 1, so each line keeps its mean square;
+            # with the uniform phase, R e^{i phi} is a unit complex Gaussian.
+            amplitude = amplitude * rng.rayleigh(np.sqrt(0.5), lines.size)
         spectrum = np.zeros(n_k.size, dtype=complex)
         # irfft(X)[j] = (2/N) sum_k Re(X_k e^{2 pi i k j/N}) away from DC and Nyquist,
         # so X_k = (N/2) A_k e^{i phi_k} yields sum_k A_k cos(2 pi n_k x_j + phi_k).

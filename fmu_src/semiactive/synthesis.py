@@ -212,8 +212,8 @@ class GeneralizedPlant:
     n_y: int   # measurements (body vertical accelerations, m/s^2)
 
 
-def generalized_plant(p: PlantParams, K_w2: float, shapes: WeightShapes = SHAPES
-                      ) -> GeneralizedPlant:
+def generalized_plant(p: PlantParams, K_w2: float, shapes: WeightShapes = SHAPES,
+                      force_lag: bool = True) -> GeneralizedPlant:
     """The generalized plant of paper Fig. 12 for the design model of ``p``.
 
     Parameters
@@ -223,6 +223,8 @@ def generalized_plant(p: PlantParams, K_w2: float, shapes: WeightShapes = SHAPES
     K_w2 : float
         Gain of W2.
     shapes : WeightShapes
+    force_lag : bool
+        The damper's lag u -> f in the plant; False (an ablation, D22 != 0): f = u.
 
     Returns
     -------
@@ -246,7 +248,7 @@ def generalized_plant(p: PlantParams, K_w2: float, shapes: WeightShapes = SHAPES
                     name="vehicle")]
     # The damper's 10 Hz lag (Sec. 4.1) as a force lag u -> f: the controller knows the
     # actuator cannot follow fast commands, and a_z has no feedthrough from u (D22 = 0).
-    lag = ct.tf([damper_rate(p)], [1.0, damper_rate(p)])
+    lag = ct.tf([damper_rate(p)], [1.0, damper_rate(p)]) if force_lag else ct.tf([1.0], [1.0])
     blocks += [ct.ss(lag, inputs=ui, outputs=fi, name=f"lag_{fi}") for ui, fi in zip(u, f)]
 
     track = road_velocity_level(p.V) * W["Qw"] * ct.tf([1.0], [1.0, _w(shapes.road_leak_hz)])
@@ -373,12 +375,13 @@ def _design(design: str) -> Design:
     return DESIGNS[design]
 
 
-def design_params(design: str, V: float = DEFAULT_SPEED) -> PlantParams:
-    """The design model's parameters of a named design at speed V [m/s]."""
-    return PlantParams(V=V, use_suspension_model=_design(design).use_suspension_model)
+def design_params(design: str, V: float = DEFAULT_SPEED, **plant) -> PlantParams:
+    """The design model's parameters of a named design at speed V [m/s], ``plant`` (flat names) changed."""
+    return PlantParams(V=V, use_suspension_model=_design(design).use_suspension_model).with_values(**plant)
 
 
-def synthesize(design: str, K_w2: float | None = None, V: float = DEFAULT_SPEED, dt: float = STEP
+def synthesize(design: str, K_w2: float | None = None, V: float = DEFAULT_SPEED, dt: float = STEP, *,
+               shapes: WeightShapes = SHAPES, force_lag: bool = True, plant: dict | None = None
                ) -> DiscreteController:
     """Synthesise a named design and discretise it (bilinear transform) at ``dt``.
 
@@ -393,6 +396,9 @@ def synthesize(design: str, K_w2: float | None = None, V: float = DEFAULT_SPEED,
         Forward speed of the design model [m/s].
     dt : float
         Controller step [s].
+    shapes, force_lag, plant
+        The design choices as data (defaults: this project's, docs/controller.md §3.9): weight
+        shapes, the damper lag in the design plant, design-model parameters by flat name.
 
     Returns
     -------
@@ -414,8 +420,8 @@ def synthesize(design: str, K_w2: float | None = None, V: float = DEFAULT_SPEED,
     spec = _design(design)
     K_w2 = spec.K_w2 if K_w2 is None else float(K_w2)
     start = time.perf_counter()
-    K, gamma, gamma_opt = hinf_controller(generalized_plant(design_params(design, V), K_w2, SHAPES),
-                                          GAMMA_MARGIN)
+    P = generalized_plant(design_params(design, V, **(plant or {})), K_w2, shapes, force_lag)
+    K, gamma, gamma_opt = hinf_controller(P, GAMMA_MARGIN)
     C_c, D_c = FORCE_UNIT * K.C, FORCE_UNIT * K.D
     A, B, C, D, _ = cont2discrete((K.A, K.B, C_c, D_c), dt, method="bilinear")
     s = np.linalg.eigvals(K.A)
@@ -484,8 +490,8 @@ def closed_loop_poles(controller: DiscreteController, p: PlantParams,
 _KEYED_MODULES = (closed_loop, controller, domain, iso2631, parameters, plant, road, vehicle)
 
 
-def design_inputs(design: str, K_w2: float | None = None, V: float = DEFAULT_SPEED,
-                  dt: float = STEP) -> dict:
+def design_inputs(design: str, K_w2: float | None = None, V: float = DEFAULT_SPEED, dt: float = STEP, *,
+                  shapes: WeightShapes = SHAPES, force_lag: bool = True, plant: dict | None = None) -> dict:
     """Everything a synthesised design depends on, as JSON data: the one synthesis cache key.
 
     `cached_design` (build_fmu.py's cache) names its files by the hash of it, and a
@@ -497,14 +503,14 @@ def design_inputs(design: str, K_w2: float | None = None, V: float = DEFAULT_SPE
 
     Parameters
     ----------
-    design, K_w2, V, dt
+    design, K_w2, V, dt, shapes, force_lag, plant
         As for :func:`synthesize`.
 
     Returns
     -------
     dict
         ``design``, ``K_w2`` (the design's own if None), ``V``, ``dt``, ``plant`` (the
-        design model's flat parameters), ``shapes`` (``SHAPES``) and ``source``.
+        design model's flat parameters), ``shapes``, ``force_lag`` and ``source``.
 
     Raises
     ------
@@ -515,7 +521,8 @@ def design_inputs(design: str, K_w2: float | None = None, V: float = DEFAULT_SPE
     sources = {m.__name__: inspect.getsource(m) for m in (*_KEYED_MODULES, sys.modules[__name__])}
     source = hashlib.sha256(json.dumps(sources, sort_keys=True).encode()).hexdigest()
     return {"design": design, "K_w2": K_w2, "V": float(V), "dt": float(dt),
-            "plant": design_params(design, V).flat(), "shapes": asdict(SHAPES), "source": source}
+            "plant": design_params(design, V, **(plant or {})).flat(), "shapes": asdict(shapes),
+            "force_lag": bool(force_lag), "source": source}
 
 
 def design_key(inputs: dict) -> str:
@@ -556,7 +563,7 @@ def cached_design(design: str, cache_dir, K_w2: float | None = None, V: float = 
 
 
 def plot_weights(path, K_w2: float = DESIGNS["hinf_susp"].K_w2) -> None:
-    """Write a PNG of the Bode magnitudes of the weights (docs/figures/weights.png).
+    """Write a PNG of the Bode magnitudes of the weights (docs/figures/fig13_weights.png, the figures study).
 
     Parameters
     ----------

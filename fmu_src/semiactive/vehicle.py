@@ -116,6 +116,20 @@ def corner_geometry(p: PlantParams) -> np.ndarray:
                      [1.0, -v.T_r / 2, v.l_r]])
 
 
+def static_wheel_loads(p: PlantParams) -> np.ndarray:
+    """N, (4,) vertical tire loads F_static at the static equilibrium on a flat road
+    (model.md §11): each corner's body weight (``corner_body_masses``) and its wheel's."""
+    return (np.array(p.vehicle.corner_body_masses) + p.vehicle.M_t) * p.vehicle.g
+
+
+def contact_road(z_r, z_u, lift):
+    """m, the road height a tire that can leave the road acts against (model.md §13): z_r
+    while it is loaded, else z_u - lift, where its load F_static + K_t (road - z_u) is zero
+    (lift = F_static / K_t, its static deflection): lifted off, it carries no load instead
+    of pulling the wheel down."""
+    return np.maximum(z_r, np.asarray(z_u) - lift)
+
+
 def vehicle_equations(x, z_r, F, delta_f, p: PlantParams):
     """Time derivative of the 20 states and the outputs, paper Eqs. 1-5 and 8.
 
