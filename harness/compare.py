@@ -1,7 +1,9 @@
-"""The paper's comparison (Sec. 4.2, Figs. 16-18): three designs on two roads.
+# long: one module holds the comparison's runs, figures, both tables and the claims they answer;
+# the claims (about 150 lines) are the part to move out when it grows further.
+"""The paper's comparison (Sec. 4.2, Figs. 16-18): the designs on two roads.
 
-Runs passive ("non control"), hinf_susp and hinf_nosusp on the coordinate and the
-antiphase road of ``scenarios/paper_*.toml`` and writes the figures, ``metrics.md`` and
+Runs passive ("non control"), hinf_susp and hinf_nosusp, and the simple laws skyhook and
+sh_add they are set against (not in the paper), on the coordinate and the antiphase road of ``scenarios/paper_*.toml`` and writes the figures, ``metrics.md`` and
 ``metrics.json``, each atomically and ``metrics.json`` last.
 
 Figures, named by the paper's figure numbers (its captions: Fig. 16 "Time history",
@@ -32,18 +34,25 @@ from harness.paths import SCENARIOS_DIR
 from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
-from semiactive.domain import DESIGNS
+from semiactive.domain import DESIGNS, LAW_DESIGNS
 from harness.engine.files import atomic_file, output_dir, write_atomic
 
 log = logging.getLogger(__name__)
 ROADS = ("coordinate", "antiphase")
 LABELS = {"passive": "passive (non control)", "hinf_susp": "H∞ with susp. model",
-          "hinf_nosusp": "H∞ without susp. model"}
+          "hinf_nosusp": "H∞ without susp. model", "skyhook": "skyhook (simple law)",
+          "sh_add": "SH-ADD (simple law)", "hinf_susp_reduced": "H∞ with susp. model, reduced order",
+          "hinf_nosusp_reduced": "H∞ without susp. model, reduced order"}
 #: Line style per design, so that designs lying on top of each other stay visible: the
 #: later ones are drawn over the earlier ones with gaps (dashed, dotted).
 STYLES = {"passive": {"color": "black", "linestyle": "-", "lw": 1.1},
           "hinf_susp": {"color": "tab:red", "linestyle": "--", "lw": 1.1},
-          "hinf_nosusp": {"color": "tab:blue", "linestyle": ":", "lw": 1.4}}
+          "hinf_nosusp": {"color": "tab:blue", "linestyle": ":", "lw": 1.4},
+          "skyhook": {"color": "tab:green", "linestyle": "-.", "lw": 0.9},
+          "sh_add": {"color": "tab:orange", "linestyle": (0, (5, 2, 1, 2, 1, 2)), "lw": 0.9}}
+#: The designs the figures draw: not the reduced-order ones, which lie within 1 % of their
+#: full designs (docs/controller.md) and would hide them; metrics.md has their rows.
+PLOTTED = tuple(STYLES)
 #: The figures by paper figure number.
 FIGURES = {16: "fig16_time_histories.png", 17: "fig17_lissajous.png", 18: "fig18_psd.png"}
 FIG16_FULL = "fig16_time_histories_full.png"
@@ -66,6 +75,12 @@ METRICS = (("az_wk_rms", "Wk-weighted RMS of a_z [m/s²]", "vertical"),
            ("ay_rms", "RMS of a_y [m/s²]", "lateral"))
 RUN_FACTS = (("steps", "steps"), ("wall_time_s", "wall time [s]"))
 TABLE_KEYS = tuple(k for k, _, _ in METRICS) + tuple(k for k, _ in RUN_FACTS)
+#: The road-holding table (docs/model.md §11): key, label with unit, direction (None: both
+#: roads excite it); then the shares of time in tension, without a change against passive (often 0).
+ROAD_HOLDING = (("ay_meas_wd_rms", "Wd-weighted RMS of a_y + g·φ, body-fixed sensor [m/s²]", "lateral"),
+                *((f"tire_load_rms_{a}", f"RMS of dynamic / static tire load, {a} [–]", None) for a in ("front", "rear")))
+TENSION = tuple((f"tire_tension_fraction_{w}", f"{'any tire' if w == 'any' else f'wheel {w}'} in tension [share of time]")
+                for w in ("any", 1, 2, 3, 4))
 #: The direction a road does not excite: its CoG acceleration cancels by symmetry.
 SYMMETRY_ZERO = {"coordinate": "lateral", "antiphase": "vertical"}
 #: ... and is shown as zero when below this fraction of the same metric on the other road.
@@ -86,7 +101,7 @@ WD_BAND = (0.5, 2.0)         # the Wd plateau, where the lateral sensitivity is 
 
 
 def available_designs(fmu_dir) -> tuple[str, ...]:
-    """The designs that can run: all three with the controller FMU, else passive only."""
+    """The designs that can run: all of `DESIGNS` with the controller FMU, else passive only."""
     if (Path(fmu_dir) / runner.CONTROLLER_FMU).is_file():
         return DESIGNS
     log.warning("%s not in %s: comparing the passive design only", runner.CONTROLLER_FMU, fmu_dir)
@@ -205,6 +220,10 @@ def _plot(ax, x, y, design, **kw):
     ax.plot(x, y, label=LABELS[design], **{**STYLES[design], **kw})
 
 
+def _plotted(runs: dict):
+    return [(design, r) for design, r in runs.items() if design in PLOTTED]
+
+
 def _window(duration: float) -> tuple[float, float]:
     return WINDOW[0], min(WINDOW[1], duration)
 
@@ -217,7 +236,7 @@ def _time_histories(results, full: bool) -> Figure:
     t0, t1 = (0.0, duration) if full else _window(duration)
     for ax, road, name, label in ((axes[0], "coordinate", "plant.a_z", "vertical a_z"),
                                   (axes[1], "antiphase", "plant.a_y", "lateral a_y")):
-        for design, r in results[road].items():
+        for design, r in _plotted(results[road]):
             keep = (r.time >= t0) & (r.time <= t1)
             _plot(ax, r.time[keep], r[name][keep], design, lw=0.6 if full else STYLES[design]["lw"])
         ax.set(ylabel=f"{label} [m/s²]", title=f"{road} road", xlim=(t0, t1))
@@ -238,7 +257,7 @@ def _lissajous(results) -> Figure:
     duration = float(next(iter(results[ROADS[0]].values())).time[-1])
     t0, t1 = _window(duration)
     for ax, road in zip(axes, ROADS):
-        for design, r in results[road].items():
+        for design, r in _plotted(results[road]):
             keep = (r.time >= t0) & (r.time <= t1)
             _plot(ax, r["plant.v_s1"][keep], r["plant.F_d1"][keep], design, lw=0.8)
         ax.set(xlabel="front-left suspension velocity v_s1 [m/s]", title=f"{road} road")
@@ -258,7 +277,7 @@ def _psd_figure(results) -> Figure:
     par = psd_parameters(int(np.count_nonzero(r0.time >= T_SKIP)), r0.step)
     for ax, road, name, label in ((axes[0], "coordinate", "plant.a_z", "a_z"),
                                   (axes[1], "antiphase", "plant.a_y", "a_y")):
-        for design, r in results[road].items():
+        for design, r in _plotted(results[road]):
             f, p = _psd_of(r, name)
             band = (f >= PSD_BAND_HZ[0]) & (f <= PSD_BAND_HZ[1])
             _plot(ax, f[band], p[band], design, lw=0.9)
@@ -288,8 +307,9 @@ def _save(data: bytes, path: Path) -> None:
 
 # -- Metrics --------------------------------------------------------------------------------
 
-def _checked(results) -> dict:
-    """{road: {design: metrics}}, all finite.
+def _checked(results, runs) -> dict:
+    """{road: {design: metrics}}, all finite; ``runs``: the {road: {design: Scenario}} of
+    ``results`` (their plant parameters).
 
     Raises
     ------
@@ -300,7 +320,7 @@ def _checked(results) -> dict:
     for road, by_design in results.items():
         for design, r in by_design.items():
             try:
-                table.setdefault(road, {})[design] = finite_metrics(r)
+                table.setdefault(road, {})[design] = finite_metrics(r, runs[road][design].plant_params())
             except NonFiniteError as e:
                 problems += [f"{design} on the {road} road: {p}" for p in e.problems]
     if problems:
@@ -312,16 +332,18 @@ def zero_by_symmetry(table: dict, road: str, design: str, key: str) -> bool:
     """Whether ``table[road][design][key]`` is zero by symmetry: a metric of the direction
     the road does not excite (`SYMMETRY_ZERO`) and below `SYMMETRY_TOL` times the same
     metric of the same design on the other road (a real non-zero is never hidden)."""
-    direction = {k: d for k, _, d in METRICS}.get(key)
+    direction = {k: d for k, _, d in METRICS + ROAD_HOLDING}.get(key)
     others = [table[o][design][key] for o in table if o != road and design in table[o]]
     return (direction is not None and SYMMETRY_ZERO.get(road) == direction and bool(others)
             and abs(table[road][design][key]) < SYMMETRY_TOL * max(others))
 
 
 def change_percent(table: dict, road: str, design: str, key: str) -> float | None:
-    """100 (value / passive − 1), or None for the passive design, a missing passive run
-    and a value zero by symmetry."""
+    """100 (value / passive − 1), or None for the passive design, a missing passive run,
+    a value zero by symmetry and a missing (None) or zero passive value."""
     if design == "passive" or "passive" not in table[road] or zero_by_symmetry(table, road, design, key):
+        return None
+    if table[road][design][key] is None or not table[road]["passive"][key]:
         return None
     return 100.0 * (table[road][design][key] / table[road]["passive"][key] - 1.0)
 
@@ -347,6 +369,8 @@ CLAIMS = {
           "better than the controller without the suspension characteristic",
 }
 ANSWERS = {"coordinate": "C1, C2, C5 (vertical)", "antiphase": "C3, C4, C5 (lateral)"}
+#: ... and the simple laws' cell: they answer no claim of the paper.
+LAW_ANSWER = "– (a simple law, not in the paper)"
 
 
 def _difference_percent(results, road, name) -> float:
@@ -358,6 +382,8 @@ def _difference_percent(results, road, name) -> float:
     return 100.0 * float(np.sqrt(np.mean(diff ** 2)) / np.sqrt(np.mean(rs["passive"][name][keep] ** 2)))
 
 
+#: The paper's two designs, whose claims are checked; the simple laws (LAW_DESIGNS) run in the
+#: tables and figures only (the baselines study sets them against these on many roads).
 H_INF = ("hinf_susp", "hinf_nosusp")
 
 
@@ -475,21 +501,27 @@ def claims(results, table) -> dict:
     return {cid: {"claim": CLAIMS[cid], **out[cid]} for cid in CLAIMS}
 
 
-def _table(table: dict) -> str:
+def _table(table: dict, metrics=METRICS, facts=RUN_FACTS, answers: bool = True) -> str:
+    """Per road and design each of ``metrics`` and its change against passive, the
+    ``facts`` and, with ``answers``, the claims the row answers (without, a row starts
+    with "<road> road": only the ride table's start with "| <road> |")."""
     head = ["road", "design"]
-    for _, label, _ in METRICS:
+    for _, label, _ in metrics:
         head += [label, "vs passive"]
-    head += [label for _, label in RUN_FACTS] + ["answers claim"]
-    lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 3) + "---|"]
+    head += [label for _, label in facts] + ["answers claim"] * answers
+    lines = ["| " + " | ".join(head) + " |", "|---|---|" + "---:|" * (len(head) - 2 - answers) + "---|" * answers]
     for road, by_design in table.items():
         for design, m in by_design.items():
-            cells = [road, design]
-            for key, _, _ in METRICS:
-                cells.append(ZERO_CELL if zero_by_symmetry(table, road, design, key) else _value(m[key]))
+            cells = [road if answers else f"{road} road", design]
+            for key, _, _ in metrics:
+                cells.append(ZERO_CELL if zero_by_symmetry(table, road, design, key) else
+                             "–" if m[key] is None else _value(m[key]))
                 pct = change_percent(table, road, design, key)
                 cells.append("" if pct is None else _pct(pct))
-            cells += [_value(m[k]) for k, _ in RUN_FACTS]
-            cells.append(f"baseline of {ANSWERS[road]}" if design == "passive" else ANSWERS[road])
+            cells += [_value(m[k]) for k, _ in facts]
+            if answers:
+                cells.append(f"baseline of {ANSWERS[road]}" if design == "passive" else
+                             LAW_ANSWER if design in LAW_DESIGNS else ANSWERS[road])
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -507,13 +539,19 @@ def _markdown(table, found, results, duration, seed) -> str:
     return "\n".join([
         f"# Paper Sec. 4.2: designs on both roads ({duration:g} s, seed {seed})", "",
         f"ISO 2631-1 weighted (Wk vertical, Wd lateral) and plain RMS of the CoG accelerations a_z "
-        f"(vertical) and a_y (lateral) after the first {T_SKIP:g} s. “vs passive”: the change of each H∞ "
-        f"design against the passive design (non control) on the same road, 100 (value / passive − 1). "
+        f"(vertical) and a_y (lateral) after the first {T_SKIP:g} s. “vs passive”: the change of each "
+        f"controlled design against the passive design (non control) on the same road, 100 (value / passive − 1). "
         f"“{ZERO_CELL}”: the road does not excite that direction — on the coordinate road (both tracks "
         f"equal) a_y cancels, on the antiphase road (right = − left) a_z does — and the value is below "
         f"{SYMMETRY_TOL:g} times the same metric of the same design on the other road, i.e. round-off "
         f"(metrics.json keeps the computed value). Wall time: the whole run, this machine.", "",
         _table(table),
+        "## Road holding and the body-fixed lateral sensor", "",
+        f"Not in the paper (docs/model.md §11), after the first {T_SKIP:g} s. Dynamic tire load K_t z_t over the static "
+        "load (body weight split by l_f, l_r, plus the wheel's), RMS per axle over both wheels' samples; in "
+        "tension: total load below zero, where a real tire would leave the road; a_y + g·φ: what a "
+        "body-fixed lateral accelerometer at the CoG reads (tilted with the roll), next to Eq. 8's a_y.", "",
+        _table(table, ROAD_HOLDING, TENSION, answers=False),
         "## The paper's claims", "",
         "Verdicts as in docs/results.md (**reproduced**, **partly reproduced**, **not reproduced**, "
         "**not checkable**), decided by the stated rule from this run. PSDs: as in Fig. 18 "
@@ -526,22 +564,24 @@ def _markdown(table, found, results, duration, seed) -> str:
         f"- `{FIGURES[17]}`: paper Fig. 17 (Lissajous figure), front-left damper force F_d1 against "
         f"suspension velocity v_s1, both roads, {WINDOW[0]:g}–{WINDOW[1]:g} s.",
         f"- `{FIGURES[18]}`: paper Fig. 18 (PSD values) of a_z (coordinate road) and a_y (antiphase road).",
-        "- Line styles: passive solid black, H∞ with the suspension model dashed red, without it dotted blue.", ""])
+        "- Line styles: passive solid black, H∞ with the suspension model dashed red, without it dotted blue; "
+        "the simple laws (docs/controller.md) skyhook dash-dotted green, SH-ADD dash-dot-dotted orange.", ""])
 
 
 def _json(table, found, results) -> dict:
     """metrics.json: {road: {design: metrics}} as `compare` returns it, plus per design
-    ``vs_passive_percent`` (H∞ designs), ``zero_by_symmetry`` (metric keys) and ``psd``
+    ``vs_passive_percent`` (the controlled designs), ``zero_by_symmetry`` (metric keys) and ``psd``
     (`psd_parameters` of its Fig. 18 estimate), and on each road's passive entry
     ``paper_claims``: {claim id: verdict}."""
     doc = {}
     for road, by_design in table.items():
         for design, m in by_design.items():
             r = results[road][design]
-            extra = {"zero_by_symmetry": [k for k, _, _ in METRICS if zero_by_symmetry(table, road, design, k)],
+            keys = [k for k, _, _ in METRICS + ROAD_HOLDING]
+            extra = {"zero_by_symmetry": [k for k in keys if zero_by_symmetry(table, road, design, k)],
                      "psd": psd_parameters(int(np.count_nonzero(r.time >= T_SKIP)), r.step)}
             if design != "passive":
-                extra["vs_passive_percent"] = {k: change_percent(table, road, design, k) for k, _, _ in METRICS}
+                extra["vs_passive_percent"] = {k: change_percent(table, road, design, k) for k in keys}
             doc.setdefault(road, {})[design] = {**m, **extra}
     for road in doc:
         if "passive" in doc[road]:
@@ -569,7 +609,7 @@ def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 
     runs = scenarios(fmu_dir, duration, seed, scenario, overrides)
     first = next(iter(next(iter(runs.values())).values()))
     results = run_all(fmu_dir, progress=progress, runs=runs)
-    table = _checked(results)
+    table = _checked(results, runs)
     found = claims(results, table)
     # metrics.json goes first and comes back last: while it exists, the files beside it are its run's.
     (out / "metrics.json").unlink(missing_ok=True)

@@ -9,7 +9,7 @@ import pytest
 
 from harness import compare as cmp
 from harness.engine.results import T_SKIP
-from semiactive.domain import DESIGNS
+from semiactive.domain import DESIGNS, LAW_DESIGNS
 
 DURATION = 6.0
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -114,7 +114,9 @@ def test_each_claim_has_a_verdict_in_the_paper_s_words(out):
         assert verdict.startswith(VERDICT_WORDS)
         assert f"| {cid} | {cmp.CLAIMS[cid]} |" in md and f"**{verdict}**" in md
     _, body = rows(md)
-    assert all(cells[-1].endswith(cmp.ANSWERS[cells[0]]) for cells in body)
+    assert all(cells[-1] == cmp.LAW_ANSWER if cells[1] in LAW_DESIGNS else cells[-1].endswith(cmp.ANSWERS[cells[0]])
+               for cells in body)
+    assert {cells[1] for cells in body} >= set(LAW_DESIGNS)
 
 
 def test_the_figures_carry_the_paper_s_figure_numbers(out):

@@ -20,14 +20,14 @@ from fmpy.util import read_csv
 from harness import runner
 from harness.__main__ import main
 from harness.definition.config import ConfigError
-from harness.engine.results import NonFiniteError, Result
+from harness.engine.results import METRIC_SIGNALS, NonFiniteError, Result
 from harness.definition.scenario import SEED_MAX, Scenario
 from harness.engine.files import OutputError, output_dir
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore, run_key
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "fmu_src"), str(ROOT)])}
-SIGNALS = ("plant.a_z", "plant.a_y", "plant.phi")
+SIGNALS = METRIC_SIGNALS           # a_z, a_y, phi first (the tests below index them), z_t1..4
 #: What compare's figures plot besides a_z and a_y.
 FIGURE_SIGNALS = ("plant.v_s1", "plant.F_d1")
 
@@ -114,8 +114,8 @@ WRITER = textwrap.dedent("""
             return dumps(data, **kw)
         runner.json.dumps = slow_dumps
     n = 3000
-    result = Result(np.arange(n + 1) * 1e-3, ("plant.a_z", "plant.a_y"),
-                    np.random.default_rng(1).normal(size=(n + 1, 2)), {"steps": n})
+    result = Result(np.arange(n + 1) * 1e-3, results.METRIC_SIGNALS,
+                    np.random.default_rng(1).normal(size=(n + 1, len(results.METRIC_SIGNALS))), {"steps": n})
     runner.write_outputs(result, Scenario.from_data({"duration": 3.0}, "new run"), out)
 """)
 

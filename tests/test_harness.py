@@ -16,7 +16,7 @@ from harness.__main__ import main
 from harness.definition.config import ConfigError
 from harness.engine.fmu import FmuError
 from harness.engine.master import Event, simulate
-from harness.engine.results import Result, write_csv
+from harness.engine.results import METRIC_SIGNALS, Result, write_csv
 from harness.definition.scenario import DESIGNS, Scenario
 from harness.definition.systems import load_system
 
@@ -108,7 +108,9 @@ def test_time_comes_from_the_step_counter(fmu_dir):
     result = runner.run(Scenario.from_data({"duration": 1.5, "record": {"variables": ["plant.a_z", "plant.a_y"]}},
                                            "test"), fmu_dir)
     assert result.time.tolist() == [k * 1e-3 for k in range(1501)]
-    assert result.info["steps"] == 1500 and result.names == ("plant.a_z", "plant.a_y")
+    # the recorded variables, then the rest of the metrics' signals
+    assert result.info["steps"] == 1500 and result.names == tuple(dict.fromkeys(("plant.a_z", "plant.a_y",
+                                                                                 *METRIC_SIGNALS)))
 
 
 def test_csv_is_fmpy_layout(tmp_path):
@@ -126,7 +128,7 @@ def test_csv_is_fmpy_layout(tmp_path):
 
 
 BAD_SCENARIOS = [
-    ('colour = "red"', "colour", "unknown key", "description, system, design"),
+    ('colour = "red"', "colour", "unknown key", "description, system, scheme, design"),
     ('design = "lqr"', "design", "'lqr'", "passive, hinf_susp, hinf_nosusp"),
     ('system = "other"', "system", "'other'", "closed_loop, road_plant"),
     ("speed = -3.0", "speed", "-3.0", "a finite number > 0"),
@@ -240,3 +242,55 @@ def test_compare_writes_the_figures_and_the_table(fmu_dir, tmp_path):
     assert sum(line.startswith(("| coordinate |", "| antiphase |")) for line in lines) == 2 * len(designs)
     for name in ("fig16_time_histories", "fig17_lissajous", "fig18_psd"):
         assert (tmp_path / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_road_fmu_s_random_amplitudes_are_the_python_road_s(fmu_dir):
+    from semiactive.road import RoadInput, RoadProfile
+    h, n = 1e-3, 1000
+    params = {"road": {"amplitudes": "random", "seed": 3, "road_class": "D"}}
+    r = simulate(load_system("road_plant"), fmu_dir, n * h, step=h, parameters=params, record=["road.z_r1"])
+    road = RoadInput(RoadProfile.iso8608("D", seed=3, amplitudes="random"), 16.7, 2.8)
+    expected = [road.heights(0.0)[0]] + [road.heights(k * h + h)[0] for k in range(n)]
+    assert r["road.z_r1"].tolist() == expected                       # same code, same doubles
+    fixed = RoadInput(RoadProfile.iso8608("D", seed=3), 16.7, 2.8)
+    assert not np.allclose(expected, [fixed.heights(k * h)[0] for k in range(n + 1)])
+    with pytest.raises(FmuError, match=r"amplitudes='rayleigh' is invalid; allowed: fixed, random"):
+        simulate(load_system("road_plant"), fmu_dir, 0.01, parameters={"road": {"amplitudes": "rayleigh"}})
+
+
+def test_road_holding_metrics_of_the_cosimulation_equal_the_monolithic_loop_s(fmu_dir):
+    from harness.engine.results import metrics
+    s = Scenario.from_data({"duration": 3.0, "road": {"phase": "antiphase", "class": "D"}}, "test")
+    cosim, ref = metrics(runner.run(s, fmu_dir), s.plant_params()), metrics(runner.reference(s), s.plant_params())
+    keys = ("ay_meas_wd_rms", "tire_load_rms_front", "tire_load_rms_rear", "tire_tension_fraction_any")
+    assert cosim["tire_load_rms_front"] > 0.1
+    for key in keys:
+        assert cosim[key] == pytest.approx(ref[key], rel=RTOL, abs=1e-15), key
+
+
+def test_the_plant_fmu_s_tire_liftoff_is_the_python_plant_s(fmu_dir):
+    from harness.engine.fmu import Slave
+    from semiactive.parameters import PlantParams
+    from semiactive.plant import PLANT_OUTPUT_INDEX, DiscretePlant
+    h, n = 1e-3, 600
+    p = PlantParams()
+    x = p.V * (np.arange(n) + 1) * h            # a 10 cm bump under the front wheels at 5 m
+    s = (x - 5.0) / 1.0
+    bump = np.where((s > 0) & (s < 1), 0.05 * (1 - np.cos(2 * np.pi * s)), 0.0)
+    names = ["z_b1", "z_s1", "F_y1", "a_z1"]          # the FMU has no z_t (docs/fmus.md)
+    for liftoff in (False, True):
+        model = DiscretePlant(p.with_values(tire_liftoff=liftoff), h)
+        with Slave(fmu_dir / "VehiclePlant.fmu", "plant") as plant:
+            plant.instantiate()
+            plant.set_start_values({"tire_liftoff": liftoff})
+            plant.enter_initialization()
+            plant.exit_initialization()
+            inputs, outputs = plant.vr("z_r1", "z_r2", *(f"c_cmd{i}" for i in (1, 2, 3, 4))), plant.vr(*names)
+            lowest = math.inf
+            for k in range(n):
+                plant.fmu.setReal(inputs, [bump[k], bump[k], *p.damper.passive])
+                plant.do_step(k * h, h)
+                model.step([bump[k], bump[k], 0.0, 0.0], p.damper.passive)
+                assert plant.fmu.getReal(outputs) == [model.y[PLANT_OUTPUT_INDEX[m]] for m in names]
+                lowest = min(lowest, model.y[PLANT_OUTPUT_INDEX["z_t1"]])
+        assert lowest < -0.03          # the wheel leaves the road (static deflection 2 cm)

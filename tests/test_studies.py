@@ -21,6 +21,7 @@ from harness.engine.results import NonFiniteError, Result
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore
 from harness.studies import (Comparison, Damping, FrequencyResponse, Kw2, add_arguments, antiphase_response,
                              cosim_spec, dask_client, execute, main, run_one, run_study, scenario_data)
+from semiactive.domain import DESIGNS
 from semiactive.parameters import PlantParams
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,7 +99,7 @@ def test_comparison_quick_calls_the_harness_compare(tmp_path, fmu_dir, client):
     doc = run_study(Comparison().quick(), tmp_path, client, fmu_dir, quick=True)
     assert doc["runs"]["failed"] == 0
     assert set(doc["results"]) == {"coordinate", "antiphase"}
-    assert set(doc["results"]["antiphase"]) == {"passive", "hinf_susp", "hinf_nosusp"}
+    assert set(doc["results"]["antiphase"]) == set(DESIGNS)          # every design the controller FMU carries
     for figure in ("fig16_time_histories.png", "fig17_lissajous.png", "fig18_psd.png"):
         assert (tmp_path / figure).stat().st_size > 0
 

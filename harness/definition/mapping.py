@@ -18,13 +18,15 @@ from dataclasses import dataclass
 from operator import attrgetter
 from typing import Callable
 
+from semiactive.baselines import PARAMETERS
 from semiactive.parameters import FLAT_FIELDS, PlantParams
 
 #: Plant parameters a scenario may set: all of the plant's but V, which is ``speed``.
 PLANT_KEYS = tuple(name for name in FLAT_FIELDS if name != "V")
 #: Controller parameters a scenario may set; its damping range and passive damping are
-#: the plant's (``plant.C_f``, ...), so that both always agree.
-CONTROLLER_KEYS = ("v_eps",)
+#: the plant's (``plant.C_f``, ...), so that both always agree. The simple laws' tuning
+#: parameters (`semiactive.baselines.PARAMETERS`) are set as ``controller.zeta_sky`` ...
+CONTROLLER_KEYS = ("v_eps", *PARAMETERS)
 
 
 def _unchanged(value):
@@ -111,6 +113,7 @@ BINDINGS = (
     Key("road", "phase", "road.phase"),
     Key("road", "seed", "road.seed"),
     Key("road", "fade_in", "road.fade_in"),
+    Key("road", "amplitudes", "road.amplitudes"),
     Derived("road", "wheelbase", lambda p: p.vehicle.wheelbase),          # the plant's l_f + l_r
     Key("plant", "V", "speed", convert=float),
     Keys("plant", "plant", PLANT_KEYS),

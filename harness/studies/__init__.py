@@ -1,9 +1,9 @@
 """The studies layer, a tool of the harness: the paper's studies as data and code, run on
 Dask and stored run by run -- the run specs and their tasks (`runs`), their execution on
 Dask (`execute`) into the run store (`store`), a study end to end (`study`), one module
-per study (`frequency_response`, `damping`, `kw2`, `comparison`), the throughput of study
-runs (`throughput`) and the command line (`cli`: ``python -m harness study``,
-``python -m harness.studies``). It may import the runner (`harness.runner`), the layers
+per study (`frequency_response`, `damping`, `kw2`, `comparison`, `robustness`, ...), the
+verdict rule of the claims (`verdicts`), the throughput of study runs (`throughput`) and
+the command line (`cli`: ``python -m harness study``, ``python -m harness.studies``). It may import the runner (`harness.runner`), the layers
 below it (structure, definition, engine, the model package `semiactive`),
 `harness.paths`, the comparison tool it runs (`harness.compare`) and build_fmu.py (the
 controller FMUs); never the command line. A co-simulation task imports neither control
@@ -20,6 +20,8 @@ from harness.studies.frequency_response import (RESPONSE_OUTPUTS, FrequencyRespo
 from harness.studies.damping import Damping
 from harness.studies.kw2 import Kw2
 from harness.studies.comparison import Comparison
+from harness.studies.robustness import Robustness
+from harness.studies.verdicts import combine, grade
 from harness.studies.throughput import throughput, throughput_markdown, update_section
 from harness.studies.cli import STUDIES, add_arguments, main, run
 
@@ -27,5 +29,5 @@ __all__ = ["ROLL_SIGNALS", "TASKS", "UpstreamError", "compare_run", "controller_
            "run_one", "scenario_data", "synthesis_spec", "synthesize_run", "Execution", "attempt", "dask_client",
            "error_info", "execute", "record", "run_study", "RESPONSE_OUTPUTS", "FrequencyResponse",
            "antiphase_response", "pade_phase_limit_hz", "road_rms", "wheel_hop_hz", "Damping", "Kw2",
-           "Comparison", "throughput", "throughput_markdown", "update_section", "STUDIES", "add_arguments",
-           "main", "run"]
+           "Comparison", "Robustness", "combine", "grade", "throughput", "throughput_markdown", "update_section",
+           "STUDIES", "add_arguments", "main", "run"]

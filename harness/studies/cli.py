@@ -1,10 +1,16 @@
 """The paper's studies on Dask, resumable, and the throughput of study runs.
 
-Four studies (docs/results.md has their results next to the paper's statements):
-``frequency-response`` (Figs. 3 and 11, the linear model's antiphase response, exact
+The studies (docs/results.md has their results next to the paper's statements):
+``frequency-response`` (Figs. 3, 10 and 11, the linear model's antiphase response, exact
 delay and Pade), ``damping`` (Fig. 8, the passive grid C_f x C_r), ``kw2`` (Fig. 14,
-the weight gain K_w2 swept for both designs, each synthesised and co-simulated) and
-``comparison`` (Figs. 16-18, passive and both H-infinity designs on both roads).
+the weight gain K_w2 swept for both designs, each synthesised and co-simulated),
+``comparison`` (Figs. 16-18, passive and both H-infinity designs on both roads),
+``figures`` (Figs. 4, 5, 7, 13 and 15: road, weights, damper), ``robustness`` (every
+design on many random roads and speeds, the claims graded by `verdicts`), ``ablation``
+(what the central claim depends on: one design choice changed at a time),
+``reduction`` (the balanced-truncation order of the reduced designs) and ``baselines``
+(not in the paper: the simple laws skyhook and SH-ADD tuned and set against the
+H-infinity designs).
 ``throughput`` measures the runs per second of study runs on 1 and 2 workers
 (docs/performance.md); ``python -m harness bench`` is the other benchmark, co-simulation
 against the monolithic reference. `add_arguments` and `run` are the command line of
@@ -26,18 +32,27 @@ import os
 from pathlib import Path
 
 from harness.paths import DEFAULT_FMUS
+from harness.studies.ablation import Ablation
+from harness.studies.baselines import Baselines
 from harness.studies.comparison import Comparison
 from harness.studies.damping import Damping
 from harness.studies.execute import dask_client
+from harness.studies.figures import Figures
 from harness.studies.frequency_response import FrequencyResponse
 from harness.studies.kw2 import Kw2
-from harness.studies.study import overriding, run_study
+from harness.studies.reduction import Reduction
+from harness.studies.robustness import Robustness
+from harness.studies.study import COSIMULATING, overriding, run_study
 from harness.studies.throughput import throughput, throughput_markdown, update_section
 
 #: The studies by command-line name.
-STUDIES = {s.name: s for s in (FrequencyResponse, Damping, Kw2, Comparison)}
+STUDIES = {s.name: s for s in (FrequencyResponse, Damping, Kw2, Comparison, Reduction, Baselines, Figures,
+                                Ablation, Robustness)}
 #: The FMUs each command needs in --fmus (a study not named: road and plant).
-_NEEDED = {"frequency-response": (), "comparison": ("Road.fmu", "VehiclePlant.fmu", "HinfController.fmu")}
+_NEEDED = {"frequency-response": (), "figures": (), "reduction": (),
+           "comparison": ("Road.fmu", "VehiclePlant.fmu", "HinfController.fmu"),
+           "baselines": ("Road.fmu", "VehiclePlant.fmu", "HinfController.fmu"),
+           "robustness": ("Road.fmu", "VehiclePlant.fmu", "HinfController.fmu")}
 
 
 #: The options of throughput only: (type, default, help); their argparse default is None,
@@ -70,7 +85,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--retry-failed", action="store_true",
                         help="run again the runs stored as failed (default: keep their failure)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    runs = parser.add_argument_group("the runs of damping and kw2")
+    runs = parser.add_argument_group(f"the co-simulations of a study ({COSIMULATING})")
     runs.add_argument("--scenario", type=Path, metavar="FILE",
                       help="scenario file whose keys are set in every run (not the keys the study sweeps)")
     runs.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
@@ -102,7 +117,7 @@ def refuse_options(args: argparse.Namespace) -> None:
         return
     for flag, dest in NOT_THROUGHPUT.items():
         if getattr(args, dest):
-            where = "damping and kw2" if dest in ("scenario", "set") else ", ".join(STUDIES)
+            where = (COSIMULATING if dest in ("scenario", "set") else ", ".join(STUDIES))
             raise SystemExit(f"{flag} does not apply to study throughput (it runs its own local clusters of "
                              f"1 and 2 workers and passive runs): it is an option of the studies {where}")
 

@@ -27,6 +27,8 @@ from harness.studies.runs import TASKS
 from harness.studies.store import FAILED, OK, RunStore, run_key
 
 log = logging.getLogger(__name__)
+#: s, how long the client and the local cluster may take to stop (`dask_client`).
+CLOSE_TIMEOUT_S = 60.0
 
 
 # -- Records (made in the Dask workers) ---------------------------------------------------
@@ -74,9 +76,21 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
         with Client(scheduler) as client:
             yield client
         return
-    with LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1, processes=True,
-                      dashboard_address=":0") as cluster, Client(cluster) as client:
+    cluster = LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1, processes=True,
+                           dashboard_address=":0")
+    client = Client(cluster)
+    try:
         yield client
+    finally:
+        # On a loaded machine the workers can take longer to stop than distributed's
+        # default timeouts; the study's results are written by then, so a slow shutdown
+        # is no failure of the study (the workers are this process's children and end with it).
+        for close, timeout in ((client.close, CLOSE_TIMEOUT_S), (cluster.close, CLOSE_TIMEOUT_S)):
+            try:
+                close(timeout=timeout)
+            except TimeoutError:
+                log.warning("the local Dask cluster did not stop within %g s; its workers end with this process",
+                            timeout)
 
 
 @dataclass

@@ -1,9 +1,10 @@
-"""The frequency-response study (paper Figs. 3 and 11): a linear-model computation.
+"""The frequency-response study (paper Figs. 3, 10 and 11): a linear-model computation.
 
 The antiphase road input to lateral acceleration, roll angle and yaw rate of the passive
 design model, with the exact front-to-rear delay and with its 3rd-order Pade
-approximation; no co-simulation, so no runs. `control` (for `control.pade`) is imported
-where the Pade approximation is made, not with the module.
+approximation, and the delay itself against the approximation (Fig. 10); no
+co-simulation, so no runs. `control` (for `control.pade`) and `semiactive.synthesis`
+(the Pade-error weight of Fig. 10) are imported where they are used, not with the module.
 """
 from __future__ import annotations
 
@@ -116,7 +117,8 @@ class FrequencyResponse:
     A linear-model computation (no co-simulation): the passive design model at each
     speed, with and without the suspension model, with both delay models. Besides the
     magnitude comparison: the phase lag of the delay itself (exact vs Pade, the bottom
-    panel of Fig. 11) and the RMS of each response on the ISO 8608 road (`road_rms`),
+    panel of Fig. 11; with the error's magnitude against the design's weight We at both
+    speeds, Fig. 10) and the RMS of each response on the ISO 8608 road (`road_rms`),
     exact vs Pade.
     """
 
@@ -156,6 +158,7 @@ class FrequencyResponse:
         rms_rows = self._road_rms(f, curves, results)
         phase = self._delay(f_hop, results)
         self._figures(f, curves, phase, f_hop, out)
+        self._fig10(f, phase, results, out)
         return results, self._summary(results, rows, rms_rows, f_hop)
 
     def _pade_vs_exact(self, f, curves, f_hop, results) -> list[str]:
@@ -261,6 +264,47 @@ class FrequencyResponse:
             axes[-1].set_xlabel("frequency [Hz] (dotted: wheel hop)")
             fig.savefig(out / f"{title}_antiphase_response.png", dpi=110)
 
+    def _fig10(self, f, phase, results, out: Path) -> None:
+        """Paper Fig. 10, the delay and its Padé approximation at each speed, against the
+        design's model of the Padé error (the weight We on the rear road, docs/controller.md
+        §3.7): ``results["delay"]`` gets the curves and ``fig10_delay_pade.png``."""
+        from semiactive.synthesis import SHAPES, weights      # the [synthesis] extra, as control
+
+        s = 2j * np.pi * f
+        we = np.abs(weights(1.0)["We"](s))                     # K_w2 does not enter We
+        fig, axes = figure(2, 1, (6.5, 7.5), sharex=True)
+        for i, V in enumerate(self.speeds):
+            tau, num, den = phase[V]
+            exact, pade = np.exp(-s * tau), np.polyval(num, s) / np.polyval(den, s)
+            lag_exact, lag_pade = np.degrees(2 * np.pi * f * tau), np.degrees(-np.unwrap(np.angle(pade)))
+            error = np.abs(exact - pade)
+            below = f <= SHAPES.pade_error_hz
+            over = np.flatnonzero(error > we)
+            results["delay"][f"V={V:g}"].update({
+                "curve": {"pade_magnitude": np.abs(pade).tolist(), "exact_lag_deg": lag_exact.tolist(),
+                          "pade_lag_deg": lag_pade.tolist(), "error_magnitude": error.tolist()},
+                "we_corner_hz": SHAPES.pade_error_hz,
+                "phase_error_max_deg_below_we_corner": float(np.abs(lag_exact - lag_pade)[below].max()),
+                "error_magnitude_max_below_we_corner": float(error[below].max()),
+                "error_exceeds_we_at_hz": float(f[over[0]]) if over.size else None})
+            axes[0].loglog(f, error, color=f"C{i}", label=f"|e^(-sτ) − Padé|, V = {V:g} m/s (τ = {tau:.3f} s)")
+            axes[0].loglog(f, np.abs(pade), color=f"C{i}", ls=":", lw=0.8, label=f"|Padé| = |e^(-sτ)|, V = {V:g}")
+            axes[1].semilogx(f, lag_exact, color=f"C{i}", label=f"exact delay, V = {V:g} m/s")
+            axes[1].semilogx(f, lag_pade, color=f"C{i}", ls="--", label=f"Padé order {self.pade_order}, V = {V:g}")
+        axes[0].loglog(f, we, "k--", lw=0.9, label="|We|: the design's Padé-error weight")
+        axes[0].set_ylim(1e-6, 4)
+        axes[0].set_ylabel("magnitude [-]")
+        axes[0].set_title("Fig. 10: front-to-rear delay e^(-sL/V) and its Padé approximation", fontsize=9)
+        axes[1].axhline(180 * self.pade_order, color="0.4", lw=0.8, ls="--", label="Padé's largest lag")
+        axes[1].set_ylim(0, 2 * 180 * self.pade_order)
+        axes[1].set_ylabel("phase lag [deg]")
+        axes[1].set_xlabel(f"frequency [Hz] (dotted: We corner {SHAPES.pade_error_hz:g} Hz)")
+        for ax in axes:
+            ax.axvline(SHAPES.pade_error_hz, color="0.6", lw=0.8, ls=":")
+            ax.grid(True, which="both", lw=0.3)
+            ax.legend(fontsize=7)
+        fig.savefig(out / "fig10_delay_pade.png", dpi=110)
+
     def _summary(self, results, rows, rms_rows, f_hop) -> str:
         """The study's ``summary.md`` text."""
         def peak(V, susp, name):
@@ -290,6 +334,15 @@ class FrequencyResponse:
                         ((k.split('=')[1] + " m/s", d) for k, d in results["delay"].items()))
             + f"; the exact delay's lag reaches {180 * self.pade_order}° at "
             + ", ".join(f"{d['exact_lag_reaches_pade_max_at_hz']:.2f} Hz at {k.split('=')[1]} m/s"
+                        for k, d in results["delay"].items()) + ".", "",
+            "Fig. 10 (`fig10_delay_pade.png`): below the corner of the design's Padé-error weight We "
+            f"({next(iter(results['delay'].values()))['we_corner_hz']:g} Hz) the Padé phase is off by at most "
+            + ", ".join(f"{d['phase_error_max_deg_below_we_corner']:.3g}° (|e^(-sτ) − Padé| ≤ "
+                        f"{d['error_magnitude_max_below_we_corner']:.2g}) at {k.split('=')[1]} m/s"
+                        for k, d in results["delay"].items())
+            + "; |e^(-sτ) − Padé| exceeds |We| from "
+            + ", ".join("never" if d["error_exceeds_we_at_hz"] is None else
+                        f"{d['error_exceeds_we_at_hz']:.2f} Hz at {k.split('=')[1]} m/s"
                         for k, d in results["delay"].items()) + ".", "",
             f"RMS on the ISO 8608 class {self.road_class} antiphase road ({self.f_min:g}–{self.f_max:g} Hz, "
             "from |response|² × road PSD; a_y Wd: ISO 2631-1 Wd-weighted), exact delay / Padé "

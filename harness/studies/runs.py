@@ -34,7 +34,7 @@ ROLL_SIGNALS = ("plant.a_phi", "plant.phi")
 # -- Run specifications -------------------------------------------------------------------
 
 def scenario_data(phase: str, duration: float, *, design: str = "passive", speed: float = DEFAULT_SPEED,
-                  seed: int = 1, road_class: str = "C", **plant) -> dict:
+                  seed: int = 1, road_class: str = "C", amplitudes: str = "fixed", **plant) -> dict:
     """A scenario of the harness (``scenarios/*.toml`` as a dict) with every plant parameter.
 
     All plant parameters are written out, not only the changed ones, so the scenario is
@@ -55,6 +55,9 @@ def scenario_data(phase: str, duration: float, *, design: str = "passive", speed
         Road seed.
     road_class : str
         ISO 8608 class.
+    amplitudes : str
+        The road's line amplitudes, ``road.amplitudes``: "fixed" (only the phases random)
+        or "random" (docs/model.md §12).
     **plant
         Plant parameters by flat name (``C_f``, ``use_suspension_model``, ...).
     """
@@ -62,7 +65,8 @@ def scenario_data(phase: str, duration: float, *, design: str = "passive", speed
     del values["V"]
     return {"system": "road_plant" if design == "passive" else "closed_loop", "design": design,
             "speed": float(speed), "duration": float(duration), "step": STEP,
-            "road": {"phase": phase, "class": road_class, "seed": int(seed), "fade_in": FADE_IN},
+            "road": {"phase": phase, "class": road_class, "seed": int(seed), "fade_in": FADE_IN,
+                     "amplitudes": amplitudes},
             "plant": {k: (v if isinstance(v, bool) else float(v)) for k, v in values.items()},
             "record": {"variables": list(ROLL_SIGNALS)}}
 
@@ -73,17 +77,23 @@ def cosim_spec(scenario: dict, synthesis: dict | None = None) -> dict:
     return {"kind": "cosim", "scenario": scenario, "synthesis": synthesis}
 
 
-def synthesis_spec(design: str, K_w2: float, V: float = DEFAULT_SPEED, dt: float = STEP) -> dict:
+def synthesis_spec(design: str, K_w2: float, V: float = DEFAULT_SPEED, dt: float = STEP, *,
+                   shapes: dict | None = None, force_lag: bool = True, plant: dict | None = None) -> dict:
     """An H-infinity synthesis run (`semiactive.synthesis.synthesize`).
 
     The spec is `semiactive.synthesis.design_inputs`, the key of build_fmu.py's design
     cache too: besides the arguments it holds what else decides the controller (the
     design model's parameters, the weight shapes, the hash of the synthesis's and the
-    model's source), so that a change of any of them changes the run's key.
+    model's source), so that a change of any of them changes the run's key. ``shapes``
+    (fields of `semiactive.synthesis.WeightShapes` changed), ``force_lag`` and ``plant``
+    (design-model parameters by flat name) are the design variants of the ablation study.
     """
+    from dataclasses import replace
+
     from semiactive import synthesis      # here: control and slycot only where a synthesis is
 
-    return {"kind": "synthesis", **synthesis.design_inputs(design, K_w2, V, dt)}
+    return {"kind": "synthesis", **synthesis.design_inputs(
+        design, K_w2, V, dt, shapes=replace(synthesis.SHAPES, **(shapes or {})), force_lag=force_lag, plant=plant)}
 
 
 # -- Tasks (run in the Dask workers) ------------------------------------------------------
@@ -125,7 +135,7 @@ def run_one(scenario: dict, fmu_dir, controller_fmu=None) -> dict:
             os.symlink(Path(controller_fmu).resolve(), Path(tmp, runner.CONTROLLER_FMU))
             fmu_dir = tmp
         result = runner.run(s, fmu_dir)
-    values = finite_metrics(result)
+    values = finite_metrics(result, s.plant_params())
     skip = int(round(T_SKIP / result.step))
     roll = {f"{n.split('.')[1]}_rms": float(np.sqrt(np.mean(result[n][skip:] ** 2))) for n in ROLL_SIGNALS}
     overflow = [f"metric {k} = {v!r}" for k, v in roll.items() if not math.isfinite(v)]
@@ -167,16 +177,21 @@ def synthesize_run(spec: dict, fmu_dir, out_dir, upstream=None) -> dict:
     -------
     dict
         ``gamma``, ``gamma_opt``, ``order``, ``loop_radius`` (largest |z| of the discrete
-        loop with the plant with the suspension model), the continuous controller's own
-        poles: ``fastest_pole_hz`` (largest |s| / 2 pi) and ``unstable_poles`` (Re s > 0),
+        loop with the plant with the suspension model and the spec's parameters), the
+        continuous controller's own poles: ``fastest_pole_hz`` (largest |s| / 2 pi) and
+        ``unstable_poles`` (Re s > 0),
         ``fmu`` (the controller FMU, relative to ``out_dir``) and ``synthesis_s``.
     """
     from semiactive import synthesis      # here: only a synthesis task needs control and slycot
 
+    # The spec's design model and shapes as the synthesis's arguments (JSON lists back to tuples).
+    plant = {k: v for k, v in spec["plant"].items() if k not in ("V", "use_suspension_model")}
+    shapes = synthesis.WeightShapes(**{k: tuple(v) if isinstance(v, list) else v for k, v in spec["shapes"].items()})
     start = time.perf_counter()
-    controller = synthesis.synthesize(spec["design"], spec["K_w2"], V=spec["V"], dt=spec["dt"])
+    controller = synthesis.synthesize(spec["design"], spec["K_w2"], V=spec["V"], dt=spec["dt"], shapes=shapes,
+                                      force_lag=spec["force_lag"], plant=plant)
     elapsed = time.perf_counter() - start
-    loop = synthesis.closed_loop_poles(controller, PlantParams(V=spec["V"]))
+    loop = synthesis.closed_loop_poles(controller, PlantParams(V=spec["V"]).with_values(**plant))
     own = np.linalg.eigvals(controller.A_c)
     fmu = controller_fmu(controller, Path(out_dir) / "controllers" / run_key(spec))
     return {"gamma": controller.gamma, "gamma_opt": controller.gamma_opt, "order": controller.order,

@@ -61,6 +61,10 @@ def swept_keys(specs) -> list[str]:
                   if len(values) > 1 or sum(1 for d in scenarios if key in dict(_leaves(d))) < len(scenarios))
 
 
+#: The studies whose runs are co-simulations, in which --set and --scenario set keys.
+COSIMULATING = "damping, kw2, baselines, robustness, ablation"
+
+
 def overriding(study, specs, overrides: dict) -> Callable[[dict], dict]:
     """The function that gives a spec of ``study`` with ``overrides`` (dotted scenario
     keys, as ``run --set``) set in its scenario (a co-simulation's; other specs unchanged).
@@ -78,7 +82,7 @@ def overriding(study, specs, overrides: dict) -> Callable[[dict], dict]:
         how = ("its run is the harness's comparison: python -m harness compare --set KEY=VALUE"
                if any(spec.get("kind") == "compare" for spec in specs) else "it runs no co-simulation")
         raise ConfigError("command line", key, f"study {study.name} has no scenario to set it in ({how})",
-                          "--set and --scenario in the studies damping and kw2")
+                          f"--set and --scenario in a study that co-simulates ({COSIMULATING})")
     swept = swept_keys(specs)
     for key in overrides:
         if key in swept or any(s.startswith(key + ".") for s in swept):
