@@ -46,6 +46,7 @@ examples:
 examples:
   python -m harness bench --repeat 5
   python -m harness bench --fmus /tmp/fmus --repeat 1
+  python -m harness bench --start --repeat 5
 """,
     "check": """\
 examples:
@@ -111,8 +112,9 @@ def _run(args) -> int:
 
     scenario = Scenario.load(args.scenario) if args.scenario else Scenario.from_data({}, "defaults")
     overrides = dict(parse_override(text) for text in args.set)
-    for key, value in (("system", args.system), ("road.phase", args.road), ("design", args.design),
-                       ("speed", args.speed), ("duration", args.duration), ("road.seed", args.seed)):
+    for key, value in (("system", args.system), ("scheme", args.scheme), ("road.phase", args.road),
+                       ("design", args.design), ("speed", args.speed), ("duration", args.duration),
+                       ("road.seed", args.seed)):
         if value is not None:
             overrides[key] = value
     if overrides:
@@ -120,8 +122,9 @@ def _run(args) -> int:
     fmus = args.fmus if is_structure_file(scenario.system) else fmu_directory(args.fmus)
     with _output_kept_only_if_written(args.out):
         output_dir(args.out)            # a wrong --out fails now, not after the simulation
-        result = runner.run(scenario, fmus, progress=True, scheme=args.scheme)
-        values = runner.write_outputs(result, scenario, args.out, fmus, args.scheme)
+        with runner.csv_stream(scenario, args.out) as stream:    # the CSV written while it runs
+            result = runner.run(scenario, fmus, progress=True, on_rows=stream)
+            values = runner.write_outputs(result, scenario, args.out, fmus, stream)
     print(f"{args.out}/scenario.toml, {args.out}/timeseries.csv, {args.out}/metrics.json")
     print(json.dumps({k: values[k] for k in ("az_wk_rms", "ay_wd_rms", "az_rms", "ay_rms",
                                              "steps", "wall_time_s")}, indent=2))
@@ -142,9 +145,12 @@ def _compare(args) -> int:
 
 
 def _bench(args) -> int:
-    from harness.bench import bench, report
+    from harness import bench
 
-    print(report(bench(fmu_directory(args.fmus), args.repeat)))
+    if args.start:
+        print(bench.start_report(bench.start(fmu_directory(args.fmus), args.repeat)))
+    else:
+        print(bench.report(bench.bench(fmu_directory(args.fmus), args.repeat)))
     return 0
 
 
@@ -215,6 +221,9 @@ def _compare_arguments(cmp) -> None:
 def _bench_arguments(bench) -> None:
     _fmus(bench)
     bench.add_argument("--repeat", type=int, default=5, metavar="N", help="repeats, median (5)")
+    bench.add_argument("--start", action="store_true",
+                       help="the lean start instead: --help, and run of the paper scenario against its "
+                            "simulation time, the CSV written while it runs and after (docs/performance.md)")
     bench.set_defaults(func=_bench)
 
 
@@ -240,7 +249,8 @@ COMMANDS = {
     "compare": ("the paper's Figs. 16-18 and a metrics table", _compare_arguments),
     "bench": ("co-simulation speed against the monolithic reference", _bench_arguments),
     "check": ("FMI 2.0 compliance report per FMU; exit 1 on any problem", _check_arguments),
-    "study": ("a paper study (frequency-response, damping, kw2, comparison) on Dask, resumable",
+    "study": ("a study (frequency-response, damping, kw2, comparison, figures, robustness, ablation, reduction, "
+              "baselines) on Dask, resumable",
               _study_arguments),
 }
 

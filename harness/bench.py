@@ -1,4 +1,5 @@
-"""Benchmark: the co-simulation against the monolithic reference, in the same process.
+"""Benchmarks: the co-simulation against the monolithic reference, in the same process
+(`bench`), and the lean start of the command line (`start`).
 
 20 s of the antiphase road at 1 ms with design hinf_susp (passive while the controller
 FMU is not built). Each repeat runs the co-simulation and then the monolithic loop
@@ -15,7 +16,9 @@ build_fmu.build_fmu): what a co-simulated step costs before any model code runs.
 from __future__ import annotations
 
 import ctypes
+import json
 import statistics
+import subprocess
 import sys
 import tempfile
 import time as clock
@@ -119,4 +122,63 @@ def report(b: dict) -> str:
         f"ratio co-sim / mono      {b['ratio']:.2f} wall, {b['cpu_ratio']:.2f} CPU",
         f"FMI floor                {b['fmi_floor_us']:.1f} us/step (the same {b['fmi_calls']} FMI calls on an FMU "
         f"that does nothing); co-sim - mono {b['us_per_step'] - 1e6 * b['mono_step_s'] / b['steps']:.1f} us/step",
+    ])
+
+
+#: The run of the lean-start benchmark (`start`): ``python -c`` of the command line's
+#: ``main``, with the CSV written while the run goes on, or (``after``) once it has ended.
+_RUN = ("import sys\nfrom harness import runner\nfrom harness.__main__ import main\n"
+        "if {after}:\n    runner.csv_stream_available = lambda: False\n"
+        "sys.exit(main({argv!r}))\n")
+
+
+def _wall(command) -> float:
+    """s, the wall time of a command in a fresh interpreter (its output discarded)."""
+    t0 = clock.perf_counter()
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
+    return clock.perf_counter() - t0
+
+
+def start(fmu_dir, repeat: int = 5) -> dict:
+    """The lean start (docs/performance.md): the wall time of ``python -m harness --help``,
+    and of ``harness run`` of the 20 s paper scenario (``scenarios/paper_antiphase.toml``)
+    against its own simulation wall time, with the CSV written while the run goes on
+    (``stream``, `harness.engine.csv_stream`) and after it (``after``); ``repeat``
+    alternating rounds, each in fresh interpreters; medians.
+
+    Returns
+    -------
+    dict
+        ``help_s``; per mode ``{mode}_s`` (the command), ``{mode}_sim_s`` (its run's
+        ``wall_time_s``) and ``{mode}_ratio`` (the median of the per-round ratios);
+        ``repeat``; ``same_csv`` (the two modes wrote the same file).
+    """
+    times: dict[str, list] = {"help": [], "stream": [], "after": [], "stream_sim": [], "after_sim": []}
+    with tempfile.TemporaryDirectory(prefix="lean_start_") as tmp:
+        for _ in range(repeat):
+            times["help"].append(_wall([sys.executable, "-m", "harness", "--help"]))
+            for mode in ("stream", "after"):
+                argv = ["run", str(SCENARIOS_DIR / "paper_antiphase.toml"), "--fmus", str(Path(fmu_dir).resolve()),
+                        "--out", str(Path(tmp) / mode)]
+                times[mode].append(_wall([sys.executable, "-c", _RUN.format(after=mode == "after", argv=argv)]))
+                metrics = json.loads((Path(tmp) / mode / "metrics.json").read_text())
+                times[f"{mode}_sim"].append(metrics["wall_time_s"])
+        same = (Path(tmp) / "stream" / "timeseries.csv").read_bytes() == \
+            (Path(tmp) / "after" / "timeseries.csv").read_bytes()
+    out = {"repeat": repeat, "help_s": statistics.median(times["help"]), "same_csv": same}
+    for mode in ("stream", "after"):
+        out[f"{mode}_s"], out[f"{mode}_sim_s"] = statistics.median(times[mode]), statistics.median(times[f"{mode}_sim"])
+        out[f"{mode}_ratio"] = statistics.median(t / s for t, s in zip(times[mode], times[f"{mode}_sim"]))
+    return out
+
+
+def start_report(b: dict) -> str:
+    """`start` as text lines."""
+    return "\n".join([
+        f"lean start, median of {b['repeat']} alternating rounds",
+        f"python -m harness --help       {b['help_s']:.3f} s (target < 0.4 s)",
+        *(f"harness run paper_antiphase   {b[f'{m}_s']:.3f} s for a {b[f'{m}_sim_s']:.3f} s simulation "
+          f"({b[f'{m}_ratio']:.2f} x; target < 1.5 x), CSV {label}"
+          for m, label in (("stream", "written while the run goes on"), ("after", "written after the run"))),
+        f"the two CSVs are {'identical' if b['same_csv'] else 'DIFFERENT'}",
     ])

@@ -10,6 +10,7 @@ import tomllib
 import time as clock
 import zipfile
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,7 @@ from harness.engine.master import simulate, step_count
 from harness.engine.results import METRIC_SIGNALS, Result, finite_metrics, write_csv
 from harness import structure
 from harness.definition.scenario import Scenario
+from harness.engine.csv_stream import CsvStream, available as csv_stream_available
 from harness.engine.files import output_dir, write_atomic
 from harness.structure import is_structure_file
 from harness.definition.systems import load_system
@@ -109,11 +111,14 @@ def _system_and_fmus(scenario: Scenario, fmu_dir):
         yield resolve_system(scenario, fmu_dir), fmu_dir
 
 
-def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None = None) -> Result:
+def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None = None,
+        on_rows=None) -> Result:
     """Co-simulate the scenario with the FMUs in ``fmu_dir`` (see `harness.engine.master.simulate`);
-    ``scheme`` replaces the system's coupling scheme. A scenario whose system is a system
-    structure file runs that file's FMUs (``fmu_dir`` is not used)."""
+    ``scheme`` (else the scenario's ``scheme``, if any) replaces the system's coupling scheme. A scenario whose system is a system
+    structure file runs that file's FMUs (``fmu_dir`` is not used). ``on_rows`` is the
+    master's (e.g. a `csv_stream`)."""
     with _system_and_fmus(scenario, fmu_dir) as (system, directory):
+        scheme = scheme or scenario.scheme
         if scheme is not None:
             system = replace(system, scheme=scheme)
         check_recording(scenario, _recorder_columns(scenario, system, directory))
@@ -121,7 +126,7 @@ def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None 
         try:
             return simulate(system, directory, scenario.duration, step=scenario.step,
                             parameters=scenario.parameters(system), record=_record(scenario),
-                            events=scenario.events, progress=progress)
+                            events=scenario.events, progress=progress, on_rows=on_rows)
         except StartValueError as e:
             raise _start_value_error(scenario, e) from None
 
@@ -153,14 +158,20 @@ def _start_value_error(scenario: Scenario, e: StartValueError) -> ConfigError:
 
 
 def _controller(scenario: Scenario, fmu_dir):
-    """The controller object the controller FMU runs for the scenario's design."""
+    """The controller object the controller FMU runs for the scenario's design, with the
+    scenario's controller parameters and the FMU's defaults for the others."""
+    from semiactive import baselines
     from semiactive.controller import DiscreteController, HinfRuntime, PassiveController
+    from semiactive.domain import LAW_DESIGNS, STEP
 
     d = scenario.plant_params().damper
     if scenario.design == "passive":
         return PassiveController(d.passive)
     path = Path(fmu_dir) / CONTROLLER_FMU
     md = {v.name: v for v in read_model_description(str(path)).modelVariables}
+    if scenario.design in LAW_DESIGNS:
+        laws = {name: scenario.controller.get(name, float(md[name].start)) for name in baselines.PARAMETERS}
+        return baselines.law_runtime(scenario.design, d.passive, d.c_min, d.c_max, STEP, **laws)
     v_eps = scenario.controller.get("v_eps", float(md["v_eps"].start))
     with zipfile.ZipFile(path) as z, tempfile.TemporaryDirectory() as tmp:
         design = DiscreteController.load(z.extract(f"resources/controllers/{scenario.design}.npz", tmp))
@@ -195,7 +206,8 @@ def reference(scenario: Scenario, fmu_dir=None, scheme: str = "gauss-seidel") ->
     p = scenario.plant_params()
     n = step_count(0.0, scenario.duration, scenario.step)
     plant = DiscretePlant(p, scenario.step)
-    road = RoadInput(RoadProfile.iso8608(scenario.road.road_class, seed=scenario.road.seed),
+    road = RoadInput(RoadProfile.iso8608(scenario.road.road_class, seed=scenario.road.seed,
+                                         amplitudes=scenario.road.amplitudes),
                      scenario.speed, p.vehicle.wheelbase, scenario.road.phase, scenario.road.fade_in)
     controller = _controller(scenario, fmu_dir)
     t_loop, cpu_loop = clock.perf_counter(), clock.process_time()
@@ -212,7 +224,7 @@ def reference(scenario: Scenario, fmu_dir=None, scheme: str = "gauss-seidel") ->
                         "step_cpu_s": cpu_done - cpu_loop})
 
 
-def start_values(scenario: Scenario, fmu_dir, scheme: str | None = None) -> dict[str, dict]:
+def start_values(scenario: Scenario, fmu_dir) -> dict[str, dict]:
     """The start values by component that `run` sets for the scenario (on the system it
     runs, see `resolve_system`)."""
     with _system_and_fmus(scenario, fmu_dir) as (system, _):
@@ -239,29 +251,47 @@ INPUTS_FILE = "scenario.toml"
 #: Header of a recorded scenario file (`write_inputs`).
 _INPUTS_HEADER = ("# The resolved scenario of this run: every key after the scenario file and all overrides,\n"
                   "# and in [parameters] the start values set on each component (checked when run again).\n"
-                  "# Reproduce the run (in this folder): python -m harness run {name}{options} --out DIR\n")
+                  "# Reproduce the run (in this folder): python -m harness run {name} --out DIR\n")
 
 
-def inputs_text(name: str, scenario: Scenario, parameters: dict | None = None, scheme: str | None = None) -> str:
+def inputs_text(name: str, scenario: Scenario, parameters: dict | None = None) -> str:
     """The resolved scenario (`Scenario.resolved`) as the TOML of a file ``name``:
-    ``python -m harness run NAME`` (with ``--scheme`` if given, not a scenario key) runs
-    it again, bit for bit."""
-    options = f" --scheme {scheme}" if scheme else ""
-    return _INPUTS_HEADER.format(name=name, options=options) + toml_text(scenario.resolved(parameters))
+    ``python -m harness run NAME`` runs it again, bit for bit."""
+    return _INPUTS_HEADER.format(name=name) + toml_text(scenario.resolved(parameters))
 
 
-def write_inputs(path, scenario: Scenario, parameters: dict | None = None, scheme: str | None = None) -> None:
+def write_inputs(path, scenario: Scenario, parameters: dict | None = None) -> None:
     """Write `inputs_text` to ``path``, atomically."""
     path = Path(path)
-    write_atomic(path, inputs_text(path.name, scenario, parameters, scheme))
+    write_atomic(path, inputs_text(path.name, scenario, parameters))
 
 
-def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None, scheme: str | None = None) -> dict:
+def file_columns(scenario: Scenario, recorded) -> tuple[str, ...]:
+    """The variables ``timeseries.csv`` holds, of those a run of ``scenario`` recorded
+    (``recorded``): every one for ``"all"``, the default's that were recorded, or the
+    scenario's."""
+    if scenario.record == "all":
+        return tuple(recorded)
+    if scenario.record_default:         # the default's signals the result has (all, from a run)
+        return tuple(name for name in scenario.record if name in recorded)
+    return tuple(scenario.record)
+
+
+def csv_stream(scenario: Scenario, out_dir):
+    """A `harness.engine.csv_stream.CsvStream` of ``out_dir/timeseries.csv`` for `run`'s
+    ``on_rows`` and `write_outputs`'s ``stream`` (the rows written while the run goes on),
+    as a context manager; ``None`` in it where no second process can write them."""
+    if not csv_stream_available():
+        return contextlib.nullcontext()
+    return CsvStream(Path(out_dir) / "timeseries.csv", partial(file_columns, scenario), scenario.every)
+
+
+def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None,
+                  stream: CsvStream | None = None) -> dict:
     """Write ``scenario.toml`` (`write_inputs`: the resolved scenario, with the start values
     if ``fmu_dir`` is given), ``timeseries.csv`` (the scenario's recorded variables, every
-    ``record.every``-th row) and ``metrics.json`` into ``out_dir``; returns the metrics.
-    ``scheme``, the coupling scheme given to `run` if any, is named in its header. The
-    labels of the metrics (``design``, ``road``, ``system``, ``scenario``) are those of
+    ``record.every``-th row; written during the run by ``stream`` if given, `csv_stream`)
+    and ``metrics.json`` into ``out_dir``; returns the metrics. The labels of the metrics (``design``, ``road``, ``system``, ``scenario``) are those of
     the recorded scenario: what commands the dampers (`design_label`), its road phase,
     system and file name (``scenario_source``: where the scenario was read from).
 
@@ -278,16 +308,11 @@ def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None, sch
     OutputError
         If ``out_dir`` is not a writable directory.
     """
-    metrics = finite_metrics(result)
+    metrics = finite_metrics(result, scenario.plant_params())
     out = output_dir(out_dir)
-    if scenario.record == "all":
-        names = result.names
-    elif scenario.record_default:       # the default's signals the result has (all, from a run)
-        names = tuple(name for name in scenario.record if name in result.names)
-    else:
-        names = scenario.record
+    names = file_columns(scenario, result.names)
     metrics_file = out / "metrics.json"
-    text = inputs_text(INPUTS_FILE, scenario, None if fmu_dir is None else start_values(scenario, fmu_dir), scheme)
+    text = inputs_text(INPUTS_FILE, scenario, None if fmu_dir is None else start_values(scenario, fmu_dir))
     recorded = Scenario.from_data(tomllib.loads(text), INPUTS_FILE)
 
     def before_replace():           # the old metrics go, then the new inputs come, then the CSV
@@ -296,7 +321,12 @@ def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None, sch
 
     values = {**metrics, "design": design_label(recorded), "road": recorded.road.phase, "system": recorded.system,
               "scenario": INPUTS_FILE, "scenario_source": scenario.source}
-    values["timeseries_sha256"] = write_csv(out / "timeseries.csv", result.select(names), scenario.every,
-                                            before_replace=before_replace)
+    if stream is not None:
+        if stream.names != names or stream.path != out / "timeseries.csv":
+            raise ValueError(f"the CSV stream writes {stream.path} with {stream.names}, not {names}")
+        values["timeseries_sha256"] = stream.finish(before_replace)
+    else:
+        values["timeseries_sha256"] = write_csv(out / "timeseries.csv", result.select(names), scenario.every,
+                                                before_replace=before_replace)
     write_atomic(metrics_file, json.dumps(values, indent=2, allow_nan=False) + "\n")
     return values

@@ -5,6 +5,7 @@ apply; the default recording."""
 import json
 import math
 import sys
+import tempfile
 import tomllib
 from pathlib import Path
 
@@ -12,6 +13,7 @@ import pytest
 from fmpy.util import read_csv
 
 from harness import compare as cmp
+from harness import runner
 from harness.__main__ import main
 from harness.definition.config import ConfigError, toml_text
 from harness.definition.scenario import DEFAULT_RECORD, Scenario
@@ -210,3 +212,23 @@ def test_a_study_sets_keys_in_every_run_and_records_its_inputs(tmp_path, monkeyp
     assert inputs["study"]["parameters"]["duration"] == 4.0
     assert inputs["overrides"] == {"road.class": "D", "plant.K_f": 30000.0}
     assert inputs["scenario"] == str(scenario)
+
+
+def test_the_coupling_scheme_is_a_scenario_key_that_the_record_keeps(fmu_dir, tmp_path):
+    out = tmp_path / "jacobi"
+    assert main(["run", "--design", "hinf_susp", "--duration", "2", "--scheme", "jacobi",
+                 "--fmus", str(fmu_dir), "--out", str(out)]) == 0
+    recorded = tomllib.loads((out / "scenario.toml").read_text())
+    assert recorded["scheme"] == "jacobi"
+    again = csv_sha(Scenario.load(out / "scenario.toml"), fmu_dir)
+    seidel = csv_sha(Scenario.load(out / "scenario.toml").with_overrides({"scheme": "gauss-seidel"}), fmu_dir)
+    assert json.loads((out / "metrics.json").read_text())["timeseries_sha256"] == again
+    assert seidel != again
+    with pytest.raises(ConfigError, match=r"scheme: 'sideways' is not allowed; allowed: gauss-seidel, jacobi"):
+        Scenario.from_data({"scheme": "sideways"}, "s")
+
+
+def csv_sha(scenario, fmu_dir) -> str:
+    """The SHA-256 of the CSV a run of ``scenario`` writes."""
+    with tempfile.TemporaryDirectory() as out:
+        return runner.write_outputs(runner.run(scenario, fmu_dir), scenario, out, fmu_dir)["timeseries_sha256"]

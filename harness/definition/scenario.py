@@ -20,22 +20,22 @@ from typing import Callable
 
 from semiactive.domain import DEFAULT_SPEED, DESIGNS, FADE_IN, STEP
 from semiactive.parameters import FLAT_FIELDS, PlantParams
-from semiactive.road import PHASES, ROAD_CLASSES
+from semiactive.road import AMPLITUDES, PHASES, ROAD_CLASSES
 
 from harness.definition.config import ConfigError, Table, read_toml
 from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, start_values
 from harness.definition.systems import available_systems, is_structure_file, load_system
 from harness.engine.master import Event
 from harness.engine.results import METRIC_SIGNALS, T_SKIP
-from harness.engine.system import System, split
+from harness.engine.system import SCHEMES, System, split
 
 #: Largest road seed: the Road FMU's ``seed`` is an fmi2Integer (32-bit signed), which
 #: would wrap a larger one, and the co-simulation and the monolithic reference would
 #: run different roads.
 SEED_MAX = 2 ** 31 - 1
-_TOP = ("description", "system", "design", "speed", "duration", "step", "road", "plant",
+_TOP = ("description", "system", "scheme", "design", "speed", "duration", "step", "road", "plant",
         "controller", "record", "events", "parameters")
-_ROAD = ("phase", "class", "seed", "fade_in")
+_ROAD = ("phase", "class", "seed", "fade_in", "amplitudes")
 _RECORD = ("variables", "every")
 _EVENT = ("time", "variable", "value")
 #: What a scenario without ``[record] variables`` records in its output files: the
@@ -80,6 +80,7 @@ class Road:
     road_class: str = "C"         # ISO 8608 class, A..H
     seed: int = 1                 # seed of the random phases
     fade_in: float = FADE_IN      # m, ramp from flat to the profile (docs/model.md §7)
+    amplitudes: str = "fixed"     # fixed (only the phases random) | random (ISO 8608 allows both)
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,7 @@ class Scenario:
     data: dict = field(repr=False)
     description: str = ""
     system: str = "closed_loop"
+    scheme: str | None = None     # coupling scheme (harness.engine.system.SCHEMES); None: the system's
     design: str = "passive"
     speed: float = DEFAULT_SPEED  # m/s (60 km/h, paper Sec. 4.1)
     duration: float = 20.0        # s
@@ -178,6 +180,7 @@ class Scenario:
             source=source, data=data,
             description=top.string("description", ""),
             system=system,
+            scheme=top.string("scheme", choices=SCHEMES) if "scheme" in top.data else None,
             design=top.string("design", cls.design, DESIGNS),
             speed=top.number("speed", cls.speed, minimum=0.0, strict=True),
             duration=duration,
@@ -185,7 +188,8 @@ class Scenario:
             road=Road(phase=road.string("phase", Road.phase, PHASES),
                       road_class=road.string("class", Road.road_class, ROAD_CLASSES),
                       seed=road.integer("seed", Road.seed, minimum=0, maximum=SEED_MAX),
-                      fade_in=road.number("fade_in", Road.fade_in, minimum=0.0)),
+                      fade_in=road.number("fade_in", Road.fade_in, minimum=0.0),
+                      amplitudes=road.string("amplitudes", Road.amplitudes, AMPLITUDES)),
             plant={name: (plant.boolean(name) if isinstance(FLAT_FIELDS[name][1].default, bool)
                           else plant.number(name, finite=False)) for name in plant.data},
             controller={name: controller.number(name, finite=False) for name in controller.data},
@@ -207,10 +211,12 @@ class Scenario:
         data = {"description": self.description, "system": self.system, "design": self.design,
                 "speed": self.speed, "duration": self.duration, "step": self.step,
                 "road": {"phase": self.road.phase, "class": self.road.road_class, "seed": self.road.seed,
-                         "fade_in": self.road.fade_in},
+                         "fade_in": self.road.fade_in, "amplitudes": self.road.amplitudes},
                 "plant": dict(self.plant), "controller": dict(self.controller),
                 "record": {"variables": self.record if self.record == "all" else list(self.record),
                            "every": self.every}}
+        if self.scheme is not None:
+            data["scheme"] = self.scheme
         if "controller" not in self.names:      # no design: the system's own components command
             del data["design"]
         data.update((name, dict(values)) for name, values in self.components.items())

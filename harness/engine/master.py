@@ -324,7 +324,7 @@ def _failed(ops, i: int, status: int, start_time: float, k: int, h: float) -> No
 
 def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0.0,
              step: float | None = None, parameters: dict | None = None, record="all",
-             events=(), progress: bool = False) -> Result:
+             events=(), progress: bool = False, on_rows=None) -> Result:
     # long: the 1 ms step loop and its set-up stay in one function: a call per step
     # costs more than the FMI calls it would organise (docs/performance.md).
     """Co-simulate ``system`` from ``start_time`` to ``stop_time`` with the Gauss-Seidel master.
@@ -349,6 +349,12 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
         Inputs set at given communication points.
     progress : bool
         Show a tqdm progress bar on stderr for runs that take more than two seconds.
+    on_rows : callable, optional
+        Called as ``on_rows(names, time, values)`` with the recorded rows as they are
+        made: row 0 after the initial propagation, then every chunk of steps; ``names``
+        are the recorded variables, ``time`` and ``values`` the rows' slice of the
+        result's ``time`` and ``values`` (e.g. to write them while the run goes on,
+        `harness.engine.csv_stream`).
 
     Returns
     -------
@@ -402,6 +408,9 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
         calls = [op for op, *_ in ops]
         rows = np.empty((n_steps + 1, len(plan.bus_array)))
         rows[0] = plan.bus_array
+        times = start_time + np.arange(n_steps + 1) * h
+        if on_rows is not None:
+            on_rows(tuple(record), times[:1], rows[:1, plan.columns])
         log.info("%s: %d steps of %g s, %d variables recorded", system.name, n_steps, h, len(record))
 
         t_loop, cpu_loop = clock.perf_counter(), clock.process_time()
@@ -422,6 +431,9 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
                             _failed(ops, calls.index(op), status, start_time, k, h)
                             break
                     rows[k + 1] = bus
+                if on_rows is not None:
+                    done = slice(k0 + 1, min(k0 + _CHUNK, n_steps) + 1)
+                    on_rows(tuple(record), times[done], rows[done][:, plan.columns])
                 bar.update(min(_CHUNK, n_steps - k0))
         t_done, cpu_done = clock.perf_counter(), clock.process_time()
     info = {"steps": n_steps, "wall_time_s": clock.perf_counter() - t_wall,
@@ -430,5 +442,5 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
                                if call.startswith("fmi2"))}
     log.info("%s: %d steps in %.3f s (%.1f x real time)", system.name, n_steps, t_done - t_loop,
              n_steps * h / (t_done - t_loop))
-    return Result(time=start_time + np.arange(n_steps + 1) * h, names=tuple(record),
+    return Result(time=times, names=tuple(record),
                   values=rows[:, plan.columns], info=info)
