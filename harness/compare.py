@@ -554,7 +554,9 @@ def _markdown(table, found, results, duration, seed) -> str:
         _table(table, ROAD_HOLDING, TENSION, answers=False),
         "## The paper's claims", "",
         "Verdicts as in docs/results.md (**reproduced**, **partly reproduced**, **not reproduced**, "
-        "**not checkable**), decided by the stated rule from this run. PSDs: as in Fig. 18 "
+        "**not checkable**), decided by the stated rule from this run: one road realisation "
+        "(`python -m harness study robustness` grades them on 20 at four speeds, docs/results.md "
+        "\"Robustness\"). PSDs: as in Fig. 18 "
         f"(below {par['split_hz']:g} Hz one Hann segment of {par['low_segment_s']:g} s on a "
         f"{par['low_bin_hz']:.3g} Hz grid, above it {par['high_nperseg']}-sample Welch segments).", "",
         _claims_table(found),
