@@ -240,9 +240,9 @@ def design_label(scenario: Scenario) -> str:
         return scenario.design
     if "plant" not in scenario.names:
         return Path(scenario.system).stem
-    system = load_system(scenario.system)
-    commanding = dict.fromkeys(split(c.source)[0] for c in system.connections
-                               if split(c.destination) in {("plant", f"c_cmd{i}") for i in range(1, 5)})
+    commands = {f"plant.c_cmd{i}" for i in range(1, 5)}
+    commanding = dict.fromkeys(split(c.source)[0] for c in load_system(scenario.system).connections
+                               if c.destination in commands)
     return ", ".join(commanding) or "passive"
 
 

@@ -113,6 +113,7 @@ def test_the_time_in_tension_counts_negative_total_loads_after_the_skip():
 
 def test_the_body_fixed_sensor_reads_plus_g_phi_in_a_static_roll():
     p = PlantParams()
+    # rel=1e-6 below: the model is linear in phi, sin(phi) = phi (1 - phi²/6) = phi (1 - 1.7e-7).
     phi, g, half_track = 1e-3, p.vehicle.g, p.vehicle.T_f / 2
     # The roll of the model is the right-handed rotation about x (forward): it lifts the
     # left front corner by T_f/2 sin(phi), as corner_geometry's roll column says (linearised).

@@ -26,7 +26,7 @@ def client():
 
 def test_the_interval_is_students_t_over_the_realisations():
     mean, low, high, n = mean_ci([1.0, 2.0, 3.0, 4.0, 5.0, math.nan])     # NaN: a failed run, left out
-    # t(0.975, 4 dof) = 2.7764 (tables); s = sqrt(2.5)
+    # t(0.975, 4 dof) = 2.7764451 (tables, to those 8 digits: rel=1e-6); s = sqrt(2.5)
     assert (mean, n) == (3.0, 5)
     assert high - mean == pytest.approx(2.7764451 * math.sqrt(2.5) / math.sqrt(5), rel=1e-6)
     assert mean - low == pytest.approx(high - mean)

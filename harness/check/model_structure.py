@@ -46,6 +46,7 @@ def _outputs(unknowns, variables, problems) -> None:
     by_index = {v.index: v for v in variables}
     outputs = [v.index for v in variables if v.causality == "output"]
     listed = []
+    states = {int(d.get("index")) for d in unknowns("Derivatives") if d.get("index", "").isdigit()}
     for u in unknowns("Outputs"):
         index = _indices(u, "index", n, "Outputs/Unknown", problems)
         if not index:
@@ -60,7 +61,6 @@ def _outputs(unknowns, variables, problems) -> None:
         if kinds is not None and (deps is None or len(kinds.split()) != len(deps)):
             problems.append(f"model-structure: Outputs/Unknown {index[0]} (line {u.sourceline}) "
                             f"has dependenciesKind without matching dependencies")
-        states = {int(d.get("index")) for d in unknowns("Derivatives") if d.get("index", "").isdigit()}
         for d in deps or ():
             known = by_index[d]
             if known.causality != "input" and d not in states:

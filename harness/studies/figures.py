@@ -39,8 +39,6 @@ GENERATED_BAND = tuple(inspect.signature(RoadProfile.iso8608).parameters[k].defa
 V_RATIO_MIN = 1e-3
 
 
-#: Mean over realisations and the half-width of its 95 % confidence interval, per column.
-mean_ci = mean_halfwidth
 
 
 def class_boundaries() -> dict[str, float]:
@@ -51,7 +49,7 @@ def class_boundaries() -> dict[str, float]:
 
 def profile_psd(profile: RoadProfile, segment: float) -> tuple[np.ndarray, np.ndarray]:
     """One-sided Welch PSD of a profile (Hann window, half overlap): n [cycle/m], Gd [m³]."""
-    from scipy.signal import welch            # here, as scipy.stats in `mean_ci`
+    from scipy.signal import welch            # here: every study worker imports this module
 
     return welch(profile.z, fs=1.0 / profile.dx, nperseg=int(round(segment / profile.dx)))
 
@@ -183,11 +181,11 @@ class Figures:
         psd = np.array(psd)
         band = (n >= self.fit_band[0]) & (n <= self.fit_band[1])
         fits = np.array([np.polyfit(np.log(n[band] / N0), np.log(g[band]), 1) for g in psd])
-        (slope, slope_ci), (level, level_ci) = mean_ci(fits[:, 0]), mean_ci(np.exp(fits[:, 1]))
+        (slope, slope_ci), (level, level_ci) = mean_halfwidth(fits[:, 0]), mean_halfwidth(np.exp(fits[:, 1]))
         shown = (n >= GENERATED_BAND[0]) & (n <= GENERATED_BAND[1])
-        mean, ci = mean_ci(psd[:, shown])
+        mean, ci = mean_halfwidth(psd[:, shown])
         i0 = int(np.argmin(np.abs(n - N0)))
-        at_n0, at_n0_ci = mean_ci(psd[:, i0])
+        at_n0, at_n0_ci = mean_halfwidth(psd[:, i0])
         gd0 = class_psd_level(self.road_class)
         lo, hi = gd0 / np.sqrt(CLASS_STEP), gd0 * np.sqrt(CLASS_STEP)
         data = {"road_class": self.road_class, "seeds": self._seeds(), "segment_m": self.segment,
@@ -244,9 +242,9 @@ class Figures:
                 "seeds": self._seeds(), "shown_seed": 1, "t_s": in_window[::5].tolist(),
                 "z_r_m": {phase: {f"z_r{i + 1}": shown[phase][::5, i].tolist() for i in range(4)}
                           for phase in PHASES},
-                "rear_lag_s": {phase: {track: dict(zip(("mean", "ci95"), map(float, mean_ci(v))), values=v)
+                "rear_lag_s": {phase: {track: dict(zip(("mean", "ci95"), map(float, mean_halfwidth(v))), values=v)
                                        for track, v in lags[phase].items()} for phase in PHASES},
-                "left_right_correlation": {phase: dict(zip(("mean", "ci95"), map(float, mean_ci(v))))
+                "left_right_correlation": {phase: dict(zip(("mean", "ci95"), map(float, mean_halfwidth(v))))
                                            for phase, v in side.items()}}
         fig, axes = figure(2, 1, (8, 6.5), sharex=True)
         for ax, phase, label in zip(axes, PHASES, ("(a) coordinate phase", "(b) antiphase")):

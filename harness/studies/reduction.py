@@ -37,20 +37,12 @@ from harness.engine.results import T_SKIP
 from harness.paths import FMU_SOURCES
 from harness.studies.execute import Execution
 from harness.studies.study import figure
+from harness.studies.verdicts import mean_ci
 
 #: The full designs' folder (what HinfController ships).
 DESIGNS_DIR = FMU_SOURCES / "designs"
 #: The metric of each road phase: the other one is round-off there (docs/results.md).
 METRICS = {"coordinate": ("az_wk_rms", "a_z", "Wk"), "antiphase": ("ay_wd_rms", "a_y", "Wd")}
-
-
-def ratio_ci(ratios, level: float = 0.95) -> tuple[float, float, float]:
-    """(mean, low, high): the mean of per-realisation ratios and its Student-t interval."""
-    from scipy import stats          # here: the study's command alone needs it
-
-    r = np.asarray(ratios, dtype=float)
-    half = stats.t.ppf(0.5 + level / 2, r.size - 1) * r.std(ddof=1) / np.sqrt(r.size)
-    return float(r.mean()), float(r.mean() - half), float(r.mean() + half)
 
 
 def loop_metric(controller: DiscreteController, phase: str, seed: int, duration: float,
@@ -140,7 +132,7 @@ class Reduction:
             row[sample] = {}
             for key, values in metrics.items():
                 rat = values / reference[sample][key]
-                mean, lo, hi = ratio_ci(rat)
+                mean, lo, hi, _ = mean_ci(rat)
                 row[sample][key] = {"mean": mean, "ci95": [lo, hi], "worst": float(rat[np.argmax(np.abs(rat - 1))])}
                 devs.append(abs(mean - 1))
                 inside.append(1 - tol <= lo and hi <= 1 + tol)
