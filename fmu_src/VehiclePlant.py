@@ -16,6 +16,15 @@ OUTPUTS = {n: info for n, info in PLANT_OUTPUT_INFO.items() if not n.startswith(
 #: the damper force follows a first-order hold, so accuracy fades beyond a few ms
 #: (docs/fmus.md); 0.1 s still resolves the 1-2 Hz body modes.
 MAX_STEP = 0.1
+#: A step within this fraction of the one the plant is discretised for is taken with that
+#: discretisation; a step further off rebuilds it (2-3 ms). Hosts compute the step from
+#: times they round: libcosim's and fmpy's 1 ms differs from 1e-3 by an ulp in 12 800 of
+#: 20 000 steps, and t_k+1 - t_k of times near t carries about t * 2.2e-16 s of error, which
+#: stays below 1e-6 * 1 ms up to t = 4.5e6 s (52 days). Far above an ulp (2.2e-16), far
+#: below any step a tool chooses (steps differ in their third digit, 1e-3, not in the
+#: sixth): a run at h(1 + 1e-6) taken as h ages the plant 1 ppm slow, well below the 0.03 %
+#: the step size itself makes between 1 ms and 0.5 ms (docs/fmus.md).
+STEP_RTOL = 1e-6
 _DEFAULTS = PlantParams().flat()
 
 VARIABLES = (
@@ -68,7 +77,8 @@ class VehiclePlant(Fmi2Slave):
 
     def advance(self, time, step, u):
         """One step with u = z_r1..4, c_cmd1..4, delta_f held; the outputs at its end."""
-        if step != self.plant.dt:
+        dt = self.plant.dt
+        if step != dt and abs(step - dt) > STEP_RTOL * dt:     # a new step, not the old one rounded
             self.plant = self.plant.with_step(step)
         self.plant.step_held(u)
         return self.plant.y.tolist()

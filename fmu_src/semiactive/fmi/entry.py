@@ -133,8 +133,9 @@ def do_step(slave, current_time, step_size) -> bool:
     values = table.values
     u = values[table.input_slice]
     # The step path: one test in the usual case. A host's time may differ from the end of
-    # the last step by rounding (t = k h against (k - 1) h + h): within 1e-9 s it goes on.
-    if (table.blocked or step_size != table.step or not -1e-9 <= current_time - table.next_time <= 1e-9
+    # the last step by rounding (t = k h against (k - 1) h + h): within `slack` it goes on.
+    if (table.blocked or step_size != table.step
+            or not -table.slack <= current_time - table.next_time <= table.slack
             or not _isfinite(sum(u))):
         if table.mode != STEP_MODE and not table.error:       # a misuse: refuses the instance
             table.misuse("fmi2DoStep", _NO_STEP[table.mode])

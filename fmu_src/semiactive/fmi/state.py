@@ -13,6 +13,43 @@ import numpy as np
 from .table import MAX_STATE_BYTES, STATE_FORMAT, STATE_VERSION, _pythonfmu_type
 
 
+#: Every field a state of this project has but the ``runtime.*`` ones, with its dtype
+#: kinds (numpy's: U text, i/u integer, f float, b bool). Their shapes are checked where
+#: they are compared with the instance (`VariableTable.state_problem`, `state_problem`).
+_FIELDS = {"format": "U", "version": "iu", "model": "U", "guid": "U", "interface": "U", "real": "f",
+           "integer": "iu", "boolean": "b", "string": "U", "initialized": "b", "refusal": "U",
+           "state_refusal": "U", "error": "U", "terminated": "b", "time": "f", "refused": "U"}
+#: The dtype kinds a ``runtime.*`` field may have: numbers.
+_RUNTIME_KINDS = "biuf"
+
+
+def field_problem(state: dict) -> str:
+    """Why the fields of ``state`` are not those of a state of this project ('' if they
+    are): each a numpy array of its dtype kind (`_FIELDS`; ``runtime.*``: numbers), no
+    other field, and every text encodable as UTF-8 (a lone surrogate, which bytes from a
+    host can carry, cannot go back to the host: pythonfmu 0.7's getString then
+    dereferences NULL). Keys and texts are shown with `ascii`, whatever they hold."""
+    for key, value in state.items():
+        if not isinstance(key, str):
+            return f"it has a field named {key!r}; a state of this project names its fields by text"
+        kinds = _FIELDS.get(key, _RUNTIME_KINDS if key.startswith("runtime.") else None)
+        if kinds is None:
+            return f"it has a field {ascii(key)} that no state of this project has"
+        if not isinstance(value, np.ndarray):
+            return f"its field {ascii(key)} is a {type(value).__name__}, not an array"
+        if value.dtype.kind not in kinds:
+            return (f"its field {ascii(key)} is {value.dtype}{list(value.shape)}; this project's is of dtype "
+                    f"kind {' or '.join(kinds)}")
+        if value.dtype.kind == "U":
+            for text in value.ravel().tolist():
+                try:
+                    text.encode("utf-8")
+                except UnicodeEncodeError as error:
+                    return (f"its field {ascii(key)} holds the text {ascii(text)[:80]}, which is not valid "
+                            f"Unicode ({error.reason} at {error.start}): no UTF-8 string can carry it")
+    return ""
+
+
 # FMU state (pythonfmu's ``_get_fmu_state`` and co., given by `slave`). The slave provides
 # ``runtime_state() -> dict[str, ndarray]`` (copies) and ``restore_runtime(state)``, its
 # runtime objects' internal state.
@@ -64,6 +101,9 @@ def state_problem(slave, state) -> str:
     try:
         if not isinstance(state, dict):
             return f"it is a {type(state).__name__}, not an FMU state of this project"
+        problem = field_problem(state)             # first: nothing below may read a bad field
+        if problem:
+            return problem
         if "refused" in state:                     # made by fmu_state_from_bytes
             return _text(state, "refused")
         if _text(state, "format") != STATE_FORMAT:

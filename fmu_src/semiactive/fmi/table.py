@@ -58,6 +58,14 @@ _NO_VALUE = {"real": math.nan, "integer": 0, "boolean": False, "string": ""}
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*(e[-+]?\d+)?|nan|inf)")
 _CAST = {"real": float, "integer": int, "boolean": bool, "string": str}
 
+#: A step may start this fraction of its size h away from where the last one ended
+#: (absolute: h / 1000 at any t). Hosts round their times: t_k = k h and t_k-1 + h differ
+#: by an ulp or two of t (t * 2.2e-16), below h / 1000 up to t = 4.5e9 s (140 years) at
+#: h = 1 ms; a real gap or overlap (a step skipped or taken twice) is a whole step. The
+#: inputs are held over a step, so a start h / 1000 off changes nothing the FMU computes.
+#: (Relative to t, as before, it let a step skip 0.5 s at t = 1e9.)
+TIME_TOLERANCE = 1e-3
+
 #: The modes of an instance (FMI 2.0 co-simulation state machine, as far as the slave
 #: sees it: pythonfmu forwards the calls without checking their order).
 INSTANTIATED, INITIALIZATION, STEP_MODE, TERMINATED = (
@@ -154,6 +162,7 @@ class VariableTable:
         self.next_time = 0.0       # the time the next fmi2DoStep must start at
         self.step = math.nan       # the last step size accepted, and its sub-steps
         self.substeps = 1
+        self.slack = 0.0           # TIME_TOLERANCE * step: how far a step's start may be off
         self._last_refusal = ""    # a refusal repeated step after step is logged once
         self._foreign: str | None = None   # `foreign_code`, once computed
         self.kinds = {kind: [i for i, v in enumerate(variables) if _pythonfmu_type(v.start) is cls]
@@ -330,9 +339,11 @@ class VariableTable:
         if not (math.isfinite(time) and math.isfinite(step) and step > 0.0):
             return (f"fmi2DoStep(t = {time!r}, h = {step!r}) is not allowed: finite t and a "
                     f"finite step h > 0")
-        if abs(time - self.next_time) > 1e-9 * max(1.0, abs(self.next_time)):
+        # next_time is the host's own time + step of the last step: nothing accumulates here.
+        if not abs(time - self.next_time) <= TIME_TOLERANCE * step:
             return (f"the step starts at t = {time!r} s and the last one ended at {self.next_time!r} s: "
-                    f"FMI 2.0 needs each step to start where the last ended")
+                    f"FMI 2.0 needs each step to start where the last ended (to {TIME_TOLERANCE:g} of "
+                    f"the step, {TIME_TOLERANCE * step:g} s)")
         max_step = getattr(slave, "max_step", math.inf)
         if step > max_step:
             return f"step size h = {step!r} s is not allowed: at most {max_step:g} s"
@@ -343,7 +354,7 @@ class VariableTable:
                 return (f"step size h = {step!r} s is not allowed: an integer multiple of "
                         f"{multiple:g} s (the step the FMU is discretised for), at most {max_step:g} s")
             self.substeps = n
-        self.step = step
+        self.step, self.slack = step, TIME_TOLERANCE * step
         return ""
 
     # -- FMU state -------------------------------------------------------------------------
