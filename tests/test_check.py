@@ -165,13 +165,15 @@ def test_a_start_value_the_binary_does_not_have_is_reported(fmu_dir, tmp_path):
 
 def without_state_hooks(source: Path, target: Path, name: str, hooks) -> Path:
     """`source` with the FMU state hooks `hooks` (given by semiactive.fmi.slave) deleted
-    from its slave class again, at the end of its script resources/<name>.py: the slave
-    then has pythonfmu's generic ones, and still claims the flags."""
+    from its slave class ``name`` again, at the end of its script (the module that
+    resources/slavemodule.txt names, build_fmu.isolate): the slave then has pythonfmu's
+    generic ones, and still claims the flags."""
     line = f"\ndel {', '.join(f'{name}.{hook}' for hook in hooks)}\n"
     with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
+        script = f"resources/{zin.read('resources/slavemodule.txt').decode().strip()}.py"
         for item in zin.infolist():
             data = zin.read(item.filename)
-            if item.filename == f"resources/{name}.py":
+            if item.filename == script:
                 data += line.encode()
             zout.writestr(item, data)
     return target

@@ -398,29 +398,3 @@ def test_the_pitfalls_the_docs_example_guards_against(fmu_dir):
         quiet.terminate()
         quiet.freeInstance()
         example["shutil"].rmtree(folder, ignore_errors=True)
-
-
-def test_an_fmu_whose_code_is_not_its_model_description_refuses_to_run(fmu_dir, tmp_path):
-    """In a Python host an FMU runs the `semiactive` the process imported first: if that is
-    another version than the FMU's, its variables sit at other value references than the
-    model description says. Made here by swapping two outputs in a copy's model
-    description: the instance is refused at initialization, naming the mismatch, instead
-    of publishing every value in the wrong place."""
-    copy = tmp_path / "VehiclePlant.fmu"
-    with zipfile.ZipFile(fmu_dir / "VehiclePlant.fmu") as src, zipfile.ZipFile(copy, "w") as dst:
-        for item in src.infolist():
-            data = src.read(item)
-            if item.filename == "modelDescription.xml":
-                data = data.replace(b'name="a_z1"', b'name="SWAP"').replace(b'name="a_z2"', b'name="a_z1"') \
-                           .replace(b'name="SWAP"', b'name="a_z2"')
-            dst.writestr(item, data)
-    slave = Slave(copy, "foreign")
-    try:
-        slave.instantiate()
-        slave.enter_initialization()
-        with pytest.raises(FmuError) as error:
-            slave.exit_initialization()
-        assert any("declares other variables than its modelDescription.xml" in m and "'a_z1' here, 'a_z2' there" in m
-                   for m in error.value.messages), error.value.messages
-    finally:
-        slave.close()

@@ -46,28 +46,50 @@ RTOL = 1e-9
 def _trace_do_step(trace: dict) -> None:
     """Record (t, h) of every fmi2DoStep of every pythonfmu slave instantiated from now on.
 
-    The slave scripts import ``pythonfmu`` from the host's modules when the host has
-    imported it (docs/interoperability.md), so a hook on `Fmi2Slave.__init__` sees every
-    slave instance. It wraps the instance's class's ``do_step`` at its first instance:
-    by then a class decorator (``semiactive.fmi.slave``) has given it, if the class body
-    did not.
+    Each project FMU ships pythonfmu under a name of its own (``pythonfmu_<MODEL>_<h>``,
+    build_fmu.isolate), imported when the FMU is first instantiated: an import hook gives
+    every such copy's `Fmi2Slave.__init__` (and the host's pythonfmu's, if imported) a
+    wrapper that sees every slave instance. It wraps the instance's class's ``do_step`` at
+    its first instance: by then a class decorator (``semiactive.fmi.slave``) has given it,
+    if the class body did not.
     """
-    from pythonfmu import Fmi2Slave
+    import importlib.abc
+    import importlib.machinery
+    import re
 
-    plain_init = Fmi2Slave.__init__
+    def hook(slave_class):
+        plain_init = slave_class.__init__
 
-    def init(self, **kwargs):
-        plain_init(self, **kwargs)
-        cls = type(self)
-        if "_traced_do_step" not in cls.__dict__:
-            step, times = cls.do_step, trace.setdefault(cls.__name__, [])
+        def init(self, **kwargs):
+            plain_init(self, **kwargs)
+            cls = type(self)
+            if "_traced_do_step" not in cls.__dict__:
+                step, times = cls.do_step, trace.setdefault(cls.__name__, [])
 
-            def do_step(self, current_time, step_size):
-                times.append((current_time, step_size))
-                return step(self, current_time, step_size)
-            cls.do_step, cls._traced_do_step = do_step, True
+                def do_step(self, current_time, step_size):
+                    times.append((current_time, step_size))
+                    return step(self, current_time, step_size)
+                cls.do_step, cls._traced_do_step = do_step, True
 
-    Fmi2Slave.__init__ = init
+        slave_class.__init__ = init
+
+    class Hook(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path, target=None):
+            if not re.fullmatch(r"pythonfmu(_\w+)?\.fmi2slave", name):
+                return None
+            spec = importlib.machinery.PathFinder.find_spec(name, path)
+            if spec is not None:
+                run = spec.loader.exec_module            # a loader of this file alone
+
+                def exec_module(module):
+                    run(module)
+                    hook(module.Fmi2Slave)
+                spec.loader.exec_module = exec_module
+            return spec
+
+    if "pythonfmu.fmi2slave" in sys.modules:
+        hook(sys.modules["pythonfmu.fmi2slave"].Fmi2Slave)
+    sys.meta_path.insert(0, Hook())
 
 
 def _drive_libcosim(path: str):

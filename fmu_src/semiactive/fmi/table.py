@@ -7,8 +7,6 @@ import math
 import re
 import sys
 from dataclasses import dataclass
-from pathlib import Path
-from xml.etree.ElementTree import parse
 
 import numpy as np
 
@@ -164,7 +162,6 @@ class VariableTable:
         self.substeps = 1
         self.slack = 0.0           # TIME_TOLERANCE * step: how far a step's start may be off
         self._last_refusal = ""    # a refusal repeated step after step is logged once
-        self._foreign: str | None = None   # `foreign_code`, once computed
         self.kinds = {kind: [i for i, v in enumerate(variables) if _pythonfmu_type(v.start) is cls]
                       for kind, (cls, _) in _STATE_KINDS.items()}
         self.kind_of = [next(k for k, (cls, _) in _STATE_KINDS.items() if _pythonfmu_type(v.start) is cls)
@@ -277,45 +274,15 @@ class VariableTable:
                 for problem in [range_problem(var.name, self.values[vr], var.min, var.max, var.unit)] if problem]
 
     # -- Life cycle ------------------------------------------------------------------------
-    def foreign_code(self) -> str:
-        """Why the variables this code declares are not those of the FMU's
-        modelDescription.xml ('' if they are, or if there is none to compare with).
-
-        In a Python host the FMU runs in the host's interpreter, and ``import semiactive``
-        gives the copy the process imported first: a harness of another version, or a
-        second FMU built from other sources. Its variables would then sit at other value
-        references than the model description says, and every value would be read from
-        the wrong place, silently. Checked once per instance (an XML parse, ~1 ms)."""
-        if self._foreign is None:
-            self._foreign = ""
-            try:
-                path = Path(self.slave.resources).parent / "modelDescription.xml"
-                theirs = [v.get("name") for v in parse(path).getroot().find("ModelVariables")]
-            except Exception:                  # no model description (the builder's instance)
-                return ""
-            ours = [v.name for v in self.variables]
-            if ours != theirs:
-                i = next((i for i, (a, b) in enumerate(zip(ours, theirs)) if a != b), min(len(ours), len(theirs)))
-                package = getattr(sys.modules.get(__name__.partition(".")[0]), "__file__", "?")
-                self._foreign = (
-                    f"this FMU's code declares other variables than its modelDescription.xml (value "
-                    f"reference {i}: {ours[i] if i < len(ours) else 'none'!r} here, "
-                    f"{theirs[i] if i < len(theirs) else 'none'!r} there): the process had imported "
-                    f"the package semiactive from {Path(package).parent} before, another version than "
-                    f"this FMU's; run the FMU in a process that has not, or rebuild it from those sources")
-        return self._foreign
-
     def initial_outputs(self) -> None:
         """The outputs of the current parameters (``slave.start()``), if not yet computed."""
         if self.stale:
             self.stale = False
-            foreign = self.foreign_code()
-            problems = [foreign] if foreign else self.range_problems()
-            if not foreign:
-                try:
-                    problems += self.slave.start()
-                except Exception as error:         # e.g. a design file that cannot be read
-                    problems.append(f"the FMU could not start ({type(error).__name__}: {error})")
+            problems = self.range_problems()
+            try:
+                problems += self.slave.start()
+            except Exception as error:         # e.g. a design file that cannot be read
+                problems.append(f"the FMU could not start ({type(error).__name__}: {error})")
             self.problems = list(dict.fromkeys(problems))   # a rule checked twice is said once
 
     def exit_initialization(self) -> None:
