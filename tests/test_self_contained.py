@@ -284,13 +284,11 @@ def test_the_container_fmu_of_the_loop_runs_in_a_clean_python(clean_python, fmu_
     jacobi = runner.run(_scenario(), fmu_dir, scheme="jacobi")
     assert sorted(values) == real_outputs
     for name, x in values.items():
-        # The container steps the FMUs from fmpy's C code with the harness's doubles (t_k
-        # = k * fl(0.001)): equal here, but 1e-14 relative apart on another machine (issue
-        # 17), cause not isolated. 1e-12 of the signal's scale is 100 times that and far
-        # below what any coupling difference makes (Jacobi against Gauss-Seidel: 1e-2).
-        reference = jacobi[name][1:]
-        np.testing.assert_allclose(x, reference, rtol=0, atol=1e-12 * max(np.abs(reference).max(), 1e-300),
-                                   err_msg=name)
+        # The container steps the FMUs from fmpy's C code with the harness's doubles (t_k =
+        # k * fl(0.001), h = fl(0.001)), the child in this process's environment: bit for
+        # bit. (A child with another OPENBLAS_NUM_THREADS differs in the last bits, 1e-14
+        # relative: tests/test_interop.py's sets 1.)
+        np.testing.assert_array_equal(x, jacobi[name][1:], err_msg=name)
 
 
 # Two checkouts side by side -------------------------------------------------------------

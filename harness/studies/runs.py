@@ -149,9 +149,9 @@ def controller_fmu(controller, dest: Path) -> Path:
 
     The controller FMU carries its designs as data (build_fmu.py); a swept design is
     shipped the same way, one FMU per design, built by build_fmu.build_fmu with the
-    controller's options, so the co-simulation runs exactly the FMU a user would get.
-    In a Dask worker, which has loaded pythonfmu FMUs, that builder runs pythonfmu in a
-    fresh interpreter. Written atomically.
+    controller's options, so the co-simulation runs exactly the FMU a user would get,
+    its code under names of its own (`build_fmu.isolate`: each design's FMU has others,
+    so the FMUs a Dask worker loads never share code). Written atomically.
 
     Raises
     ------
