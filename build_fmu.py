@@ -69,7 +69,7 @@ REAL_SUFFIX = ".pythonfmu.so"
 #: project): `isolate` renames them per FMU and content.
 SHARED_NAMES = ("semiactive", "pythonfmu")
 #: Hex digits of the content hash in those names: 48 bits, so that two different FMUs
-#: of one process share a name with odds of about n^2 / 2^49 (1e-11 for 100 of them).
+#: of one process share a name with odds of about n^2 / 2^49 (2e-11 for 100 of them).
 HASH_DIGITS = 12
 #: The file in which pythonfmu's binary finds the slave script's module name.
 SLAVE_MODULE = "resources/slavemodule.txt"
