@@ -22,7 +22,7 @@ from harness.__main__ import main
 from harness.definition.config import ConfigError
 from harness.engine.results import METRIC_SIGNALS, NonFiniteError, Result
 from harness.definition.scenario import SEED_MAX, Scenario
-from harness.engine.files import OutputError, output_dir
+from harness.engine.files import OutputError, atomic_file, output_dir, remove_stale_temporaries
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore, run_key
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -169,6 +169,48 @@ def test_a_killed_harness_run_never_leaves_a_cut_off_csv(fmu_dir, tmp_path):
     subprocess.run([*base, "--duration", "3"], cwd=ROOT, env=ENV, check=True, capture_output=True)
     assert_consistent(out)
     assert strict_json(out / "metrics.json")["steps"] == 3000
+
+
+def _reaped() -> int:
+    """The PID of a process that has ended and been reaped."""
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid
+
+
+def test_stale_temporaries_are_those_of_dead_writers_only(tmp_path):
+    import fcntl
+
+    path = tmp_path / "timeseries.csv"
+    dead = _reaped()
+    stale = tmp_path / f".timeseries.csv.{dead}.abc123.tmp"
+    live = tmp_path / f".timeseries.csv.{os.getpid()}.def456.tmp"          # this process writes it
+    locked = tmp_path / f".timeseries.csv.{dead}.ghi789.tmp"               # a writer's fork holds it
+    others = [tmp_path / f".timeseries.csv.{dead}.tmp",                     # not an atomic_file name
+              tmp_path / ".timeseries.csv.x7_k2.tmp",                       # before PIDs: undecidable
+              tmp_path / f".metrics.json.{dead}.abc123.tmp",                # another file's
+              tmp_path / f".timeseries.csv.{dead}.old.abc123.tmp"]          # "timeseries.csv.<dead>"'s
+    for p in (stale, live, locked, *others):
+        p.write_text("rows\n")
+    with open(locked) as holder:
+        fcntl.flock(holder, fcntl.LOCK_EX)
+        assert remove_stale_temporaries(path) == [stale]
+    assert sorted(tmp_path.iterdir()) == sorted([live, locked, *others])
+    assert remove_stale_temporaries(path) == [locked]                      # its lock is released
+
+
+def test_atomic_file_names_its_temporary_by_pid_holds_its_lock_and_removes_stale_ones(tmp_path):
+    import fcntl
+
+    stale = tmp_path / f".out.txt.{_reaped()}.abc123.tmp"
+    stale.write_text("cut off")
+    with atomic_file(tmp_path / "out.txt") as f:
+        assert not stale.exists()
+        assert f.temporary.name.startswith(f".out.txt.{os.getpid()}.") and f.temporary.name.endswith(".tmp")
+        with open(f.temporary) as other, pytest.raises(BlockingIOError):
+            fcntl.flock(other, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        f.write("whole\n")
+    assert [p.name for p in tmp_path.iterdir()] == ["out.txt"]
 
 
 # -- Non-finite results -------------------------------------------------------------------

@@ -11,8 +11,17 @@ and only once the run's results are known to be finite (`finish`; `discard` othe
 
 The child is forked at the first chunk, before the progress bar's thread exists, and
 leaves by ``os._exit`` (multiprocessing's fork start method), so that it runs none of the
-FMUs' or the interpreter's clean-up. Where ``fork`` is not available, or one CPU is,
-`available` is False and the caller writes the CSV after the run (`write_csv`).
+FMUs' or the interpreter's clean-up. It ends with its parent: it keeps only its own ends
+of the two pipes (so a parent that dies, even by SIGKILL, is an end of file to it), it is
+sent SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG)`` on Linux, where the
+parent forks from its main thread), and it then removes the temporary file; its standard
+streams are ``/dev/null``, so a caller reading the parent's output through a pipe sees
+its end when the parent ends. A temporary file left all the same (both processes
+killed) is removed by the next run (`harness.engine.files.remove_stale_temporaries`).
+A write that fails (a full disk) ends the child with its reason, which the parent raises
+as a `harness.engine.files.WriteError` naming the file. Where ``fork`` is not available,
+or one CPU is, `available` is False and the caller writes the CSV after the run
+(`write_csv`).
 """
 from __future__ import annotations
 
@@ -20,7 +29,9 @@ import contextlib
 import hashlib
 import multiprocessing
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Callable
 
@@ -31,7 +42,7 @@ try:
 except ImportError:                             # pragma: no cover - Windows, where fork is not either
     fcntl = None
 
-from harness.engine.files import atomic_file
+from harness.engine.files import WriteError, atomic_file
 from harness.engine.results import csv_header, csv_rows
 
 
@@ -46,18 +57,60 @@ def available() -> bool:
 PIPE_BYTES = 1 << 20
 
 
-def _write_rows(blocks, result, f, digest, columns: int) -> None:
+#: prctl(2)'s option: the signal the calling process gets when its parent ends.
+_PR_SET_PDEATHSIG = 1
+
+
+class _ParentEnded(Exception):
+    """The child's parent ended before it sent the end of the rows."""
+
+
+def _parent_ended(signum, frame):
+    raise _ParentEnded
+
+
+def _detach(parent: int, signal_on_death: bool) -> None:
+    """Make the child end with its parent ``parent``: SIGTERM when it dies (if
+    ``signal_on_death``: the parent forked from its main thread, whose end prctl watches),
+    SIGINT left to the parent (a Ctrl-C reaches both; the parent's `CsvStream.discard`
+    ends the child), and no hold on the caller's standard streams."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _parent_ended)
+    null = os.open(os.devnull, os.O_RDWR)
+    for fd in (0, 1, 2):
+        os.dup2(null, fd)
+    os.close(null)
+    if signal_on_death and sys.platform.startswith("linux"):
+        import ctypes
+        with contextlib.suppress(OSError, AttributeError):
+            ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent:                  # it died before prctl
+        raise _ParentEnded
+
+
+def _write_rows(blocks, result, f, digest, columns: int, parent: int, signal_on_death: bool,
+                unused) -> None:
     """The child: format each block received and write it to ``f``, until an empty
-    message; then flush and send the SHA-256 of the whole file (``digest`` has the header)."""
+    message; then flush and send ``("ok", SHA-256 of the whole file)`` (``digest`` has
+    the header), or ``("error", reason)`` if writing failed. ``unused``: the parent's
+    ends of the pipes, closed here. If the parent ends first, remove the file."""
+    for connection in unused:
+        connection.close()
     try:
+        _detach(parent, signal_on_death)
         while data := blocks.recv_bytes():
             text = csv_rows(np.frombuffer(data).reshape(-1, columns))
             f.write(text)
             digest.update(text.encode())
-    except EOFError:                # the parent ended first (killed): it closed the pipe
+        f.flush()
+    except (EOFError, _ParentEnded):            # the parent ended (killed): nobody will replace the CSV
+        with contextlib.suppress(OSError):
+            os.unlink(f.temporary)
         return
-    f.flush()
-    result.send(digest.hexdigest())
+    except OSError as e:                        # a full disk, a file size limit
+        result.send(("error", e.strerror or str(e)))
+        return
+    result.send(("ok", digest.hexdigest()))
 
 
 class CsvStream:
@@ -99,16 +152,18 @@ class CsvStream:
         f.write(header)
         f.flush()                           # the child appends at the shared file offset
         digest = hashlib.sha256(header.encode())
-        for stream in (sys.stdout, sys.stderr):   # the child flushes its copies when it ends
-            stream.flush()
         blocks, self._blocks = multiprocessing.Pipe(duplex=False)
         self._result, result = multiprocessing.Pipe(duplex=False)
+        self._stack.callback(self._blocks.close)
+        self._stack.callback(self._result.close)
         with contextlib.suppress(AttributeError, OSError):     # Linux only; else the default
             fcntl.fcntl(self._blocks.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        main = threading.current_thread() is threading.main_thread()
         self._child = multiprocessing.get_context("fork").Process(
-            target=_write_rows, args=(blocks, result, f, digest, 1 + len(self.names)), daemon=True)
+            target=_write_rows, daemon=True,
+            args=(blocks, result, f, digest, 1 + len(self.names), os.getpid(), main, (self._blocks, self._result)))
         self._child.start()
-        blocks.close()
+        blocks.close()                      # the child's ends: its end of file is this process's end
         result.close()
 
     def __call__(self, names, time, values) -> None:
@@ -116,20 +171,42 @@ class CsvStream:
             self._start(names)
         first = -self._rows % self.every     # the rows 0, every, 2 every, ... of the run
         self._rows += len(time)
+        if first >= len(time):               # none of this chunk's rows is written (every > chunk)
+            return                           # (an empty message is the end of the rows)
         block = np.column_stack([time[first::self.every], values[first::self.every][:, self._index]])
-        self._blocks.send_bytes(np.ascontiguousarray(block).tobytes())
+        try:
+            self._blocks.send_bytes(np.ascontiguousarray(block).tobytes())
+        except BrokenPipeError:              # the child ended: writing failed
+            raise self._failure() from None
+
+    def _failure(self) -> WriteError:
+        """Why the child ended before the end of the rows: its reason, or its exit code."""
+        try:
+            kind, reason = self._result.recv()
+        except (EOFError, OSError):
+            kind = None
+        self._child.join()
+        if kind != "error":
+            reason = f"the process writing its rows ended with exit code {self._child.exitcode}"
+        return WriteError(self.path, reason)
 
     def finish(self, before_replace=None) -> str:
         """Wait for the child's last rows, then let the file replace ``path`` (calling
-        ``before_replace`` right before, as `write_csv` does); returns the file's SHA-256."""
+        ``before_replace`` right before, as `write_csv` does); returns the file's SHA-256.
+
+        Raises
+        ------
+        WriteError
+            If the rows could not be written (a full disk): naming the file and the reason.
+        """
         try:
             self._blocks.send_bytes(b"")
-            sha = self._result.recv()
+            kind, sha = self._result.recv()
         except (EOFError, BrokenPipeError):
-            self._child.join()
-            raise OSError(f"{self.path}: the process writing its rows ended with exit code "
-                          f"{self._child.exitcode}") from None
+            raise self._failure() from None
         self._child.join()
+        if kind != "ok":
+            raise WriteError(self.path, sha)
         self._before_replace = before_replace or (lambda: None)
         self._stack.close()                  # fsync, before_replace, os.replace
         return sha

@@ -10,6 +10,11 @@ import os
 import tempfile
 from pathlib import Path
 
+try:
+    import fcntl                                # Linux and macOS
+except ImportError:                             # pragma: no cover - Windows
+    fcntl = None
+
 #: The process's umask, read once (reading it means setting it): files written through
 #: a temporary file get the mode a plain ``open`` gives, not mkstemp's 0600.
 _UMASK = os.umask(0o022)
@@ -18,6 +23,15 @@ os.umask(_UMASK)
 
 class OutputError(OSError):
     """An output directory that cannot be used: a file is in its place, or it is not writable."""
+
+
+class WriteError(OSError):
+    """A file that could not be written (a full disk, a file size limit, an I/O error):
+    the message names the file and the reason; the file there before, if any, is kept."""
+
+    def __init__(self, path, reason: str, errno: int | None = None):
+        super().__init__(f"{path}: cannot be written ({reason}); the file there before, if any, is kept")
+        self.errno, self.path, self.reason = errno, Path(path), reason
 
 
 def output_dir(path) -> Path:
@@ -53,26 +67,91 @@ def atomic_file(path, mode: str = "w", before_replace=None):
     It is a temporary file in the same directory (same file system: ``os.replace`` is
     atomic), flushed and fsynced before the replace, so readers of ``path`` see the old
     file or the whole new one, never a part; after an error it is removed. A process
-    killed inside the block leaves the old ``path`` and a hidden ``.NAME.*.tmp``.
-    ``before_replace``, if given, is called right before the replace (when the new file
-    is complete), e.g. to remove a file that describes the old one.
+    killed inside the block leaves the old ``path`` and a hidden
+    ``.NAME.<pid>.<random>.tmp``, which the next `atomic_file` of ``path`` removes
+    (`remove_stale_temporaries`); the writer's PID in the name and the lock it holds on
+    the file tell a dead writer's file from a live one's. The file object's ``temporary``
+    is that file's path. ``before_replace``, if given, is called right before the replace
+    (when the new file is complete), e.g. to remove a file that describes the old one.
+
+    Raises
+    ------
+    WriteError
+        If writing fails (a full disk, a file size limit): naming ``path`` and the reason.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    remove_stale_temporaries(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp")
     try:
+        if fcntl is not None:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)     # held while this process (or a fork) has it open
         os.fchmod(fd, 0o666 & ~_UMASK)
         with os.fdopen(fd, mode) as f:
+            f.temporary = Path(tmp)
             yield f
             f.flush()
             os.fsync(f.fileno())
         if before_replace is not None:
             before_replace()
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(e, OSError) and not isinstance(e, WriteError) and e.filename is None:
+            # A write or flush of the file itself: its errno, but no file name.
+            raise WriteError(path, e.strerror or str(e), e.errno) from None
         raise
+
+
+def remove_stale_temporaries(path) -> list[Path]:
+    """Remove the temporary files `atomic_file` left for ``path`` in its directory whose
+    writer has ended (killed before it could remove them); returns those removed.
+
+    A temporary file is ``.NAME.<pid>.<random>.tmp``; it is stale when no process has
+    that PID and no process holds its lock (the writer, or a child forked with it, until
+    both end). A file whose PID lives (another run, or a process that reused the PID) or
+    whose lock is held is kept: a live writer's file is never removed. Nothing is removed
+    where there are no file locks (Windows), nor a file named otherwise.
+    """
+    path = Path(path)
+    prefix = f".{path.name}."
+    removed = []
+    if fcntl is None:
+        return removed
+    try:
+        names = [n for n in os.listdir(path.parent) if n.startswith(prefix) and n.endswith(".tmp")]
+    except OSError:
+        return removed
+    for name in names:
+        parts = name[len(prefix):-len(".tmp")].split(".")
+        if len(parts) != 2 or not parts[0].isdigit() or _alive(int(parts[0])):
+            continue
+        stale = path.parent / name
+        try:
+            fd = os.open(stale, os.O_RDONLY)
+        except OSError:
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            stale.unlink()
+            removed.append(stale)
+        except OSError:             # locked by a live writer, or removed meanwhile
+            pass
+        finally:
+            os.close(fd)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    """Whether a process with this PID exists (on this machine, in this PID namespace)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:         # another user's process
+        return True
+    return True
 
 
 def write_atomic(path: Path, text: str) -> None:
