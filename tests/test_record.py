@@ -108,6 +108,22 @@ def test_without_record_variables_the_outputs_hold_the_metrics_and_figures_signa
     assert Scenario.load(SCENARIOS / "paper_antiphase.toml").record == tuple(listed)
 
 
+def test_a_name_recorded_twice_is_refused_naming_the_file_the_key_and_the_names(tmp_path, caplog):
+    path = tmp_path / "twice.toml"
+    path.write_text('[record]\nvariables = ["plant.a_z", "plant.a_y", "plant.a_z", "road.z_r1", "plant.a_y", '
+                    '"plant.a_z"]\n')
+    with pytest.raises(ConfigError) as error:
+        Scenario.load(path)
+    assert str(error.value) == (f"{path}: record.variables: 'plant.a_z' (3 times), 'plant.a_y' (2 times) given more "
+                                "than once; allowed: each name once")
+    # 2000 copies of one name: refused before any FMU is loaded, not an 80 MB CSV.
+    copies = "[" + ", ".join(['"plant.a_z"'] * 2000) + "]"
+    assert main(["run", "--set", f"record.variables={copies}", "--fmus", str(tmp_path), "--out",
+                 str(tmp_path / "run")]) == 1
+    assert "record.variables: 'plant.a_z' (2000 times) given more than once; allowed: each name once" in caplog.text
+    assert not (tmp_path / "run").exists()
+
+
 # -- compare -----------------------------------------------------------------------------------
 
 def test_compare_sets_keys_in_every_run_and_records_the_scenarios_it_ran(fmu_dir, tmp_path):

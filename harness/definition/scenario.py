@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -162,6 +163,13 @@ class Scenario:
                 and all(isinstance(v, str) and all(split(v)) for v in variables)):
             raise record.error("variables", f"{variables!r} is not allowed",
                                '"all" or a non-empty array of "component.variable" names')
+        if variables != "all":      # a name twice would be a column twice, outside the recording budget
+            counts = Counter(variables)
+            twice = [name for name, n in counts.items() if n > 1]
+            if twice:
+                shown = ", ".join(f"{name!r} ({counts[name]} times)" for name in twice[:5])
+                raise record.error("variables", f"{shown}{f' and {len(twice) - 5} more' if len(twice) > 5 else ''} "
+                                   "given more than once", "each name once")
         # The metrics start after T_SKIP.
         duration = top.number("duration", cls.duration, minimum=T_SKIP, strict=True)
         events = []
