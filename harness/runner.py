@@ -14,12 +14,11 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-from fmpy import read_model_description
 
 
 from harness.definition.config import ConfigError, toml_text
 from harness.definition.mapping import PAPER_FMUS, bound
-from harness.engine.fmu import StartValueError
+from harness.engine.fmu import StartValueError, read_description
 from harness.engine.master import simulate, step_count
 from harness.engine.results import METRIC_SIGNALS, Result, finite_metrics, write_csv
 from harness import structure
@@ -71,7 +70,7 @@ def _recorder_columns(scenario: Scenario, system: System, directory) -> int:
         for c in system.components:
             path = c.path(directory)
             if path.is_file():
-                recorded += sum(1 for v in read_model_description(str(path)).modelVariables
+                recorded += sum(1 for v in read_description(path, c.name).modelVariables
                                 if v.causality in ("input", "output") and v.type == "Real")
         return 2 * recorded
     sources = {c.source for c in system.connections}
@@ -168,7 +167,7 @@ def _controller(scenario: Scenario, fmu_dir):
     if scenario.design == "passive":
         return PassiveController(d.passive)
     path = Path(fmu_dir) / CONTROLLER_FMU
-    md = {v.name: v for v in read_model_description(str(path)).modelVariables}
+    md = {v.name: v for v in read_description(path, "controller").modelVariables}
     if scenario.design in LAW_DESIGNS:
         laws = {name: scenario.controller.get(name, float(md[name].start)) for name in baselines.PARAMETERS}
         return baselines.law_runtime(scenario.design, d.passive, d.c_min, d.c_max, STEP, **laws)

@@ -29,12 +29,34 @@ class ConfigError(ValueError):
 
 
 def read_toml(path: Path) -> dict:
-    """The TOML file's content; a syntax error names the file."""
+    """The TOML file's content; a syntax error, text that is not UTF-8 and arrays or
+    tables nested deeper than the parser's recursion can go name the file."""
     try:
         with open(path, "rb") as f:
-            return tomllib.load(f)
+            return toml_loads(f.read().decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise ConfigError(str(path), "(file)", f"not UTF-8 text (byte {e.object[e.start]:#04x} at offset "
+                          f"{e.start})", "TOML 1.0, which is UTF-8") from None
+    except ValueError as e:
+        raise ConfigError(str(path), "(file)", str(e), "TOML 1.0") from None
+
+
+def toml_loads(text: str) -> dict:
+    """`tomllib.loads` of ``text``.
+
+    Raises
+    ------
+    ValueError
+        "not valid TOML (...)" for a syntax error; "nested too deeply ..." where tomllib,
+        which parses arrays and inline tables recursively, would exceed Python's
+        recursion limit (a RecursionError, hundreds of levels deep).
+    """
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(str(path), "(file)", f"not valid TOML ({e})", "TOML 1.0") from None
+        raise ValueError(f"not valid TOML ({e})") from None
+    except RecursionError:
+        raise ValueError("arrays or inline tables nested too deeply to be read (a RecursionError)") from None
 
 
 class Table:

@@ -158,18 +158,7 @@ class Scenario:
         record = top.table("record")
         record.only(_RECORD)
 
-        variables = record.data.get("variables", list(DEFAULT_RECORD))
-        if not (variables == "all" or isinstance(variables, list) and variables
-                and all(isinstance(v, str) and all(split(v)) for v in variables)):
-            raise record.error("variables", f"{variables!r} is not allowed",
-                               '"all" or a non-empty array of "component.variable" names')
-        if variables != "all":      # a name twice would be a column twice, outside the recording budget
-            counts = Counter(variables)
-            twice = [name for name, n in counts.items() if n > 1]
-            if twice:
-                shown = ", ".join(f"{name!r} ({counts[name]} times)" for name in twice[:5])
-                raise record.error("variables", f"{shown}{f' and {len(twice) - 5} more' if len(twice) > 5 else ''} "
-                                   "given more than once", "each name once")
+        variables = _record_variables(record)
         # The metrics start after T_SKIP.
         duration = top.number("duration", cls.duration, minimum=T_SKIP, strict=True)
         events = []
@@ -288,6 +277,23 @@ class Scenario:
         return values
 
 
+def _record_variables(record: Table):
+    """``[record] variables``: "all" or a list of distinct "component.variable" names."""
+    variables = record.data.get("variables", list(DEFAULT_RECORD))
+    if not (variables == "all" or isinstance(variables, list) and variables
+            and all(isinstance(v, str) and all(split(v)) for v in variables)):
+        raise record.error("variables", f"{variables!r} is not allowed",
+                           '"all" or a non-empty array of "component.variable" names')
+    if variables != "all":          # a name twice would be a column twice, outside the recording budget
+        counts = Counter(variables)
+        twice = [name for name, n in counts.items() if n > 1]
+        if twice:
+            shown = ", ".join(f"{name!r} ({counts[name]} times)" for name in twice[:5])
+            raise record.error("variables", f"{shown}{f' and {len(twice) - 5} more' if len(twice) > 5 else ''} "
+                               "given more than once", "each name once")
+    return variables
+
+
 def _recorded(top: Table) -> dict:
     """The ``[parameters]`` table: {component: {variable: scalar}}."""
     table = top.table("parameters")
@@ -367,4 +373,7 @@ def parse_override(text: str) -> tuple[str, object]:
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
         parsed = value
+    except RecursionError:      # tomllib parses nested arrays recursively
+        raise ConfigError("command line", key.strip(), "a value nested too deeply to be read (a RecursionError)",
+                          "a TOML value, e.g. 30000, true, \"text\" or [\"plant.a_z\"]") from None
     return key.strip(), parsed

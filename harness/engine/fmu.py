@@ -21,11 +21,15 @@ from __future__ import annotations
 import ctypes
 import itertools
 import logging
+import os
 import shutil
 import weakref
+import zipfile
+import zlib
 from functools import partial
 from pathlib import Path
 
+import fmpy
 from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
@@ -69,6 +73,110 @@ class StartValueError(ValueError):
     def __init__(self, slave: "Slave", variable: str, problem: str, allowed: str):
         super().__init__(f"{slave.name}.{variable} ({slave.path.name}): {problem}; allowed: {allowed}")
         self.component, self.variable, self.problem, self.allowed = slave.name, variable, problem, allowed
+
+
+#: Bytes of an FMU's modelDescription.xml read at most: far above real ones (kB to tens
+#: of MB), far below what fills the memory.
+MAX_DESCRIPTION_BYTES = 256 * 2**20
+#: What the harness runs, for the errors of `read_description`.
+FMU_ALLOWED = "an FMI 2.0 co-simulation FMU (a zip archive with an FMI 2.0 modelDescription.xml)"
+
+
+class FmuFileError(ValueError):
+    """A file that is not an FMU the harness can run: not a zip archive, no or a bad
+    modelDescription.xml, another FMI version than 2.0, no co-simulation, no binary for
+    this platform or one that does not load.
+
+    Attributes
+    ----------
+    path : str
+        The file as the user knows it (an archive member: ``"x.ssp: resources/Road.fmu"``).
+    component : str or None
+        The component of the system whose FMU it is.
+    element, problem, allowed : str
+        The part of the FMU (``"(file)"``, ``"modelDescription.xml"``, a binary's member
+        name), what is wrong with it, what is allowed.
+    """
+
+    def __init__(self, path, component: str | None, element: str, problem: str, allowed: str = FMU_ALLOWED):
+        who = f" (component {component})" if component else ""
+        super().__init__(f"{path}{who}: {element}: {problem}; allowed: {allowed}")
+        self.path, self.component, self.element, self.problem, self.allowed = \
+            str(path), component, element, problem, allowed
+
+    def named(self, path: str) -> "FmuFileError":
+        """The same error, the file named ``path`` (e.g. the member of an archive it came from)."""
+        return FmuFileError(path, self.component, self.element, self.problem, self.allowed)
+
+
+def binary_member(md) -> str:
+    """The archive member of the co-simulation binary for this platform, e.g.
+    ``binaries/linux64/Road.so``."""
+    return f"binaries/{fmpy.platform}/{md.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}"
+
+
+def read_description(path, component: str | None = None, binary: bool = False):
+    """The model description of the FMU ``path`` (fmpy's, validated against the FMI 2.0
+    schema), once the file is an FMI 2.0 co-simulation FMU: a zip archive whose
+    modelDescription.xml is at most `MAX_DESCRIPTION_BYTES`, well-formed without a
+    DOCTYPE (which could declare entities: no entity is expanded), of ``fmiVersion``
+    2.0, with ``CoSimulation``; with ``binary``, also with the binary for this platform.
+
+    Raises
+    ------
+    FmuFileError
+        Naming the file, ``component`` (the system's name for it, if given), the part of
+        the FMU and the reason.
+    """
+    from lxml import etree
+
+    def error(element, problem, allowed=FMU_ALLOWED):
+        return FmuFileError(path, component, element, problem, allowed)
+
+    md_file = "modelDescription.xml"
+    try:
+        with zipfile.ZipFile(path) as z:
+            members = set(z.namelist())
+            if md_file not in members:
+                raise error(md_file, "missing from the archive")
+            size = z.getinfo(md_file).file_size
+            if size > MAX_DESCRIPTION_BYTES:
+                raise error(md_file, f"{size} bytes is too large", f"at most {MAX_DESCRIPTION_BYTES} bytes")
+            with z.open(md_file) as member:
+                data = member.read(MAX_DESCRIPTION_BYTES + 1)
+    except zipfile.BadZipFile:
+        raise error("(file)", "not a zip archive") from None
+    except (zlib.error, EOFError, NotImplementedError, RuntimeError) as e:    # bad CRC, encrypted, truncated
+        raise error(md_file, f"cannot be read ({e})") from None
+    except OSError as e:
+        raise error("(file)", f"cannot be read ({e.strerror or e})") from None
+    if len(data) > MAX_DESCRIPTION_BYTES:
+        raise error(md_file, "inflates to more than its header declares", "an archive whose headers are true")
+    parser = etree.XMLParser(resolve_entities=False, load_dtd=False, no_network=True, huge_tree=False)
+    try:
+        root = etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as e:
+        raise error(md_file, f"not well-formed XML ({e})") from None
+    if root.getroottree().docinfo.doctype:
+        raise error(md_file, "a DOCTYPE is not allowed (it could declare entities)", "a model description without one")
+    if root.tag != "fmiModelDescription":
+        raise error(md_file, f"its root element is {root.tag!r}", "an fmiModelDescription root element")
+    version = root.get("fmiVersion")
+    if version != "2.0":
+        raise error(f"{md_file}: fmiModelDescription/@fmiVersion", f"FMI version {version!r} is not supported",
+                    FMU_ALLOWED)
+    try:
+        md = read_model_description(str(path))
+    except Exception as e:          # fmpy's ValidationError, or what a malformed description makes it raise
+        first = str(e).strip().splitlines()
+        shown = "; ".join(line.strip("- ") for line in first[:4]) + ("; ..." if len(first) > 4 else "")
+        raise error(md_file, f"not a valid FMI 2.0 model description ({type(e).__name__}: {shown})") from None
+    if md.coSimulation is None:
+        raise error(f"{md_file}: CoSimulation", "missing (a Model Exchange FMU)", FMU_ALLOWED)
+    if binary and binary_member(md) not in members:
+        raise error(binary_member(md), "missing from the archive",
+                    f"an FMU with a co-simulation binary for this platform ({fmpy.platform})")
+    return md
 
 
 #: Live instances by the componentEnvironment their FMU passes back to the logger.
@@ -150,14 +258,24 @@ class Slave:
     count_memory : bool, default False
         Count the FMU's calls of allocateMemory/freeMemory in `memory_calls` (through a
         Python callback: slower, if an FMU allocates in its steps).
+    extract_into : str or Path, optional
+        Where to extract the FMU (a directory of the caller's, which removes it), if
+        ``unzip_dir`` is not given; default: a temporary directory that `close` removes.
+
+    Raises
+    ------
+    FmuFileError
+        If ``path`` is not an FMI 2.0 co-simulation FMU with a binary for this platform
+        that loads (`read_description`), naming the file, the part of it and the reason.
     """
 
     def __init__(self, path, name: str, unzip_dir=None, model_description=None,
-                 journal: list | None = None, count_memory: bool = False):
+                 journal: list | None = None, count_memory: bool = False, extract_into=None):
         self.path, self.name = Path(path), name
-        self.md = model_description if model_description is not None else read_model_description(str(path))
-        self._own_dir = not unzip_dir         # an extraction of our own is removed by close()
-        self.unzip_dir = str(unzip_dir) if unzip_dir else extract(str(path))
+        self.md = (model_description if model_description is not None
+                   else read_description(path, name, binary=unzip_dir is None))
+        self._own_dir = not (unzip_dir or extract_into)     # an extraction of our own is removed by close()
+        self.unzip_dir = str(unzip_dir) if unzip_dir else extract(str(path), extract_into and str(extract_into))
         self.variables = {v.name: v for v in self.md.modelVariables}
         self.messages: list[str] = []
         self.journal = journal
@@ -181,8 +299,18 @@ class Slave:
             addLoggerProxy(ctypes.byref(self._callbacks))
         except ImportError:   # pragma: no cover - older fmpy
             pass
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        cwd = os.getcwd()
+        try:
+            self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip_dir,
+                                 modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        except Exception as e:      # fmpy's "Cannot find shared library", ctypes' OSError or missing symbols
+            self.fmu = None
+            os.chdir(cwd)           # fmpy 0.3.32 leaves the process in the binary's folder when loading fails
+            if self._own_dir:
+                shutil.rmtree(self.unzip_dir, ignore_errors=True)
+            raise FmuFileError(path, name, binary_member(self.md), f"cannot be loaded ({e})",
+                               f"a co-simulation binary for this platform ({fmpy.platform}) with the FMI 2.0 "
+                               "functions") from None
         self.instantiated = False
         self._reported = 0         # messages up to this index are attached to an error already
 

@@ -35,7 +35,6 @@ from pathlib import Path
 from tempfile import TemporaryDirectory
 
 import numpy as np
-from fmpy import extract
 from tqdm import tqdm
 
 from harness.engine.fmu import Slave
@@ -387,7 +386,7 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
             path = c.path(fmu_dir)
             if not path.is_file():
                 raise FileNotFoundError(f"component {c.name} of system {system.name}: no FMU {path}")
-            slave = Slave(path, c.name, unzip_dir=extract(str(path), str(tmp / c.name)))
+            slave = Slave(path, c.name, extract_into=tmp / c.name)    # checks the FMU, naming it
             stack.callback(slave.close)         # runs in reverse order, after errors too
             slaves[c.name] = slave
         record = _expand(record, slaves)

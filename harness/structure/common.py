@@ -14,11 +14,10 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fmpy import read_model_description
-
 from harness.definition import mapping
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
+from harness.engine.fmu import read_description
 from harness.engine.system import System
 from harness.paths import MAIN_SCENARIO, SCENARIOS_DIR
 
@@ -141,8 +140,8 @@ class Interface:
     units: dict                # unit name -> fmpy Unit
 
     @classmethod
-    def read(cls, path: Path) -> Interface:
-        md = read_model_description(str(path))
+    def read(cls, path: Path, component: str | None = None) -> Interface:
+        md = read_description(path, component)
         return cls({v.name: v for v in md.modelVariables}, {u.name: u for u in md.unitDefinitions})
 
     def kind(self, component: str, name: str) -> str:
@@ -166,7 +165,7 @@ def read_interfaces(system: System, fmu_dir) -> dict[str, Interface]:
         path = c.path(fmu_dir)
         if not path.is_file():
             raise FileNotFoundError(f"component {c.name} of system {system.name}: no FMU {path}")
-        out[c.name] = Interface.read(path)
+        out[c.name] = Interface.read(path, c.name)
     return out
 
 

@@ -7,8 +7,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-from fmpy import read_model_description
-
+from harness.engine.fmu import read_description
 from harness.engine.system import System, split
 from harness.structure.common import MODEL_NAME, format_value
 
@@ -39,7 +38,7 @@ def write_container_fmu(path, system: System, parameters: dict, fmu_dir, *, star
     path = Path(path)
     components, variables = {}, {}
     for c in system.components:
-        md = read_model_description(str(c.path(fmu_dir)))
+        md = read_description(c.path(fmu_dir), c.name)
         components[c.name] = CComponent(name=c.name, filename=c.path(fmu_dir), modelDescription=md)
         variables[c.name] = {v.name: v for v in md.modelVariables}
     container = _model_description(system, start, stop, description)

@@ -11,6 +11,7 @@ from pathlib import Path
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
 from harness.definition.systems import load_system
+from harness.engine.fmu import FmuFileError
 from harness.engine.system import System
 from harness.structure.common import OSP_FILE, PAPER_SCENARIOS, Structure
 from harness.structure.osp import read_osp, write_osp
@@ -74,12 +75,21 @@ def fmu_directory(structure: Structure):
     duration of the ``with``: for an SSP a temporary extraction of the component FMUs
     of the archive (`harness.structure.ssp.extracted`, whose refusals it raises), for an
     OSP file its directory.
+
+    An `FmuFileError` raised in the ``with`` for an FMU of the extraction names it as
+    the archive's member (``x.ssp: resources/Road.fmu``), not as the temporary file.
     """
     if structure.path.suffix.lower() != ".ssp":
         yield structure.path.parent
         return
     with extracted(structure.path, [c.fmu for c in structure.system.components]) as base:
-        yield base
+        try:
+            yield base
+        except FmuFileError as e:
+            member = Path(e.path)
+            if base not in member.parents:
+                raise
+            raise e.named(f"{structure.path}: {member.relative_to(base).as_posix()}") from None
 
 
 def scenario_data(path) -> dict:

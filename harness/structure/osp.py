@@ -130,8 +130,10 @@ def _osp_simulators(path: Path, root, step: float | None, wiring: Wiring) -> dic
         if problem:
             raise file_error(path, at + "/@source", f"{source!r} {problem}",
                              FMU_PATH_ALLOWED + ", relative to the file's directory")
-        if el.get("stepSize") is not None and step is not None and float(el.get("stepSize")) != step:
-            raise file_error(path, at + "/@stepSize", f"{el.get('stepSize')!r} is not supported",
+        own_step = el.get("stepSize")
+        if own_step is not None and step is not None and parse_number(path, at + "/@stepSize", own_step,
+                                                                      positive=True) != step:
+            raise file_error(path, at + "/@stepSize", f"{own_step!r} is not supported",
                              f"the BaseStepSize {step!r} (one step for all)")
         wiring.add_component(Component(name, source))
         values = {}
