@@ -226,7 +226,6 @@ from harness.__main__ import main as cli  # noqa: E402
 from harness.definition.config import ConfigError  # noqa: E402
 from harness.definition.scenario import Scenario  # noqa: E402
 from harness.definition.systems import load_system  # noqa: E402
-from harness.paths import SYSTEMS_DIR  # noqa: E402
 
 FMU_NAMES = ("Road.fmu", "VehiclePlant.fmu", "HinfController.fmu")
 SLAVES = ("Road", "VehiclePlant", "HinfController")
@@ -520,12 +519,7 @@ def test_an_osp_simulator_source_outside_its_directory_is_refused(files, tmp_pat
     assert "relative to the file's directory" in error.value.allowed
 
 
-def test_a_system_file_fmu_outside_the_fmu_directory_is_refused(tmp_path):
-    path = tmp_path / "escape.toml"
-    path.write_text((SYSTEMS_DIR / "closed_loop.toml").read_text()
-                    .replace('fmu = "Road.fmu"', 'fmu = "../Road.fmu"'))
-    with pytest.raises(ConfigError, match=r"components\[0\]\.fmu: '\.\./Road\.fmu' has a '\.' or '\.\.' segment"):
-        load_system(path)
+# A system file's own fmu may name any file (tests/test_system_paths.py).
 
 
 BOMB_BYTES = structure.MAX_ARCHIVE_BYTES + 2**26      # 576 MiB of zeros: ~0.6 MB deflated

@@ -10,12 +10,17 @@ from semiactive.domain import STEP
 
 from harness.definition.config import ConfigError, Table, read_toml
 from harness.paths import SYSTEMS_DIR
-from harness.engine.system import FMU_PATH_ALLOWED, SCHEMES, Component, System, Wiring, fmu_path_problem, split
+from harness.engine.system import SCHEMES, Component, System, Wiring, split
 
 
 #: The suffixes of the system structure files a scenario's ``system`` may name (an SSP
 #: archive, an OspSystemStructure.xml; read by harness/structure/).
 STRUCTURE_SUFFIXES = (".ssp", ".xml")
+
+
+#: What a system file's ``fmu`` may be, for error messages.
+OWN_FMU_ALLOWED = ("the path of an FMU file ending in .fmu: absolute, or relative to the system file's folder, "
+                   "else to the FMU directory (--fmus)")
 
 
 def is_structure_file(path) -> bool:
@@ -31,9 +36,12 @@ def load_system(name_or_path) -> System:
     """Read a system by name (``harness/definition/systems/NAME.toml``) or from a file path
     (a ``.toml`` file, relative to the working directory).
 
-    A component's ``fmu`` is looked for beside the system file first, then in the FMU
-    directory the system runs with (``--fmus``): a user's system file can name the
-    project's FMUs and their own, kept with it.
+    A component's ``fmu`` is the path of an FMU file as its user likes: absolute, or
+    relative (``..`` and spaces included) to the system file's folder if it is there,
+    else to the FMU directory the system runs with (``--fmus``): a user's system file can
+    name the project's FMUs and their own, kept with it or anywhere else. The rule that
+    a path stays inside its base is for archives (SSP, OSP: `harness.engine.system.fmu_path_problem`),
+    whose text is anyone's; a system file is its user's own.
 
     Raises
     ------
@@ -61,9 +69,8 @@ def load_system(name_or_path) -> System:
         if problem:
             raise c.error("name", problem.problem, problem.allowed)
         fmu = c.string("fmu")
-        problem = fmu_path_problem(fmu)
-        if problem:
-            raise c.error("fmu", f"{fmu!r} {problem}", FMU_PATH_ALLOWED + ", relative to the FMU directory")
+        if not fmu.endswith(".fmu") or "\0" in fmu:
+            raise c.error("fmu", f"{fmu!r} is not allowed", OWN_FMU_ALLOWED)
         wiring.add_component(Component(name, fmu, folder if folder and (folder / fmu).is_file() else None))
     if not wiring.components:
         raise ConfigError(str(path), "components", "empty", "at least one [[components]] table")

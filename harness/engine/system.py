@@ -12,9 +12,10 @@ names ``"component.variable"``, output first::
     name = "road"
     fmu = "Road.fmu"
 
-The rules on names, connections and FMU paths hold for every description of a system
-(a system file, an SSP archive, an OspSystemStructure.xml) and are written once, here:
-`Wiring` and `fmu_path_problem`; each reader words a problem in its own error.
+The rules on names and connections hold for every description of a system (a system
+file, an SSP archive, an OspSystemStructure.xml), the rule on FMU paths for the system
+structure files, and are written once, here: `Wiring` and `fmu_path_problem`; each reader
+words a problem in its own error.
 """
 from __future__ import annotations
 
@@ -41,11 +42,12 @@ def fmu_path_problem(path: str) -> str | None:
     """Why ``path`` cannot name an FMU inside the directory (or archive) it is relative
     to, or None if it can.
 
-    The one rule for every system description: the ``fmu`` of a system file, an SSP
-    component's ``source``, an OSP simulator's ``source``. These files are input from
-    anyone, so a path must not leave its base: no absolute path or drive, no URI (other
-    tools resolve ``file:``, ``proxyfmu:`` and percent escapes such as ``%2e%2e``), no
-    backslash, no empty, ``.`` or ``..`` segment.
+    The one rule for the system structure files: an SSP component's ``source``, an OSP
+    simulator's ``source`` (and the archive members their writers make). These files
+    are input from anyone, so a path must not leave its base: no absolute path or drive,
+    no URI (other tools resolve ``file:``, ``proxyfmu:`` and percent escapes such as
+    ``%2e%2e``), no backslash, no empty, ``.`` or ``..`` segment. A system file's
+    ``fmu`` is its user's own and may name any file (`harness.definition.systems`).
     """
     if not isinstance(path, str) or not path.endswith(".fmu"):
         return "does not end in .fmu"

@@ -18,7 +18,7 @@ from harness.definition import mapping
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
 from harness.engine.fmu import read_description
-from harness.engine.system import System
+from harness.engine.system import FMU_PATH_ALLOWED, System, fmu_path_problem
 from harness.paths import MAIN_SCENARIO, SCENARIOS_DIR
 
 #: The paper's scenarios; build_fmu.py writes an SSP archive of each (`ssp_file`), the
@@ -158,8 +158,24 @@ class Interface:
                 if v.causality == "output" or v.causality == "input" and v.name in connected_inputs]
 
 
-def read_interfaces(system: System, fmu_dir) -> dict[str, Interface]:
-    """The `Interface` of each component's FMU in ``fmu_dir``, by component name."""
+def read_interfaces(system: System, fmu_dir, written_as: str) -> dict[str, Interface]:
+    """The `Interface` of each component's FMU in ``fmu_dir``, by component name, for a
+    writer that refers to each FMU by its ``fmu`` as ``written_as`` (e.g. "the member
+    resources/<fmu> of the archive").
+
+    Raises
+    ------
+    ValueError
+        If a component's ``fmu`` cannot be so (`fmu_path_problem`: a system file may name
+        an FMU by an absolute path or with ``..``, a structure file may not).
+    FileNotFoundError
+        If an FMU is missing.
+    """
+    for c in system.components:
+        problem = fmu_path_problem(c.fmu)
+        if problem:
+            raise ValueError(f"component {c.name} of system {system.name}: fmu {c.fmu!r} {problem}, so it cannot be "
+                             f"{written_as}; allowed: {FMU_PATH_ALLOWED} (a copy of the FMU beside the system file)")
     out = {}
     for c in system.components:
         path = c.path(fmu_dir)

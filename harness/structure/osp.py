@@ -29,7 +29,7 @@ def osp_text(system: System, parameters: dict, fmu_dir, *, start: float, stop: f
     source is its FMU's file name (the FMUs lie next to the file)."""
     from lxml.etree import Element, SubElement
 
-    interfaces = read_interfaces(system, fmu_dir)
+    interfaces = read_interfaces(system, fmu_dir, "the source of a simulator next to the OSP file")
     root = Element(_q("OspSystemStructure"), nsmap={None: OSP_NS}, version="0.1")
     for tag, value in (("StartTime", start), ("EndTime", stop), ("BaseStepSize", system.step)):
         SubElement(root, _q(tag)).text = format_value(value, "Real")

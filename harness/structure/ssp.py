@@ -95,7 +95,7 @@ def ssd_text(system: System, parameters: dict, fmu_dir, *, start: float, stop: f
     """
     from lxml.etree import Element, SubElement
 
-    interfaces = read_interfaces(system, fmu_dir)
+    interfaces = read_interfaces(system, fmu_dir, "the member resources/<fmu> of an SSP archive")
     units = {}
     root = Element(_q("ssd", "SystemStructureDescription"), nsmap=NS, version="1.0", name=MODEL_NAME,
                    generationTool="semiactive-suspension harness")
