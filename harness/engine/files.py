@@ -84,8 +84,9 @@ def atomic_file(path, mode: str = "w", before_replace=None):
     remove_stale_temporaries(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp")
     try:
-        if fcntl is not None:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)     # held while this process (or a fork) has it open
+        if fcntl is not None:       # held while this process (or a fork) has it open
+            with contextlib.suppress(OSError):      # no locks on this file system: it is then never stale
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         os.fchmod(fd, 0o666 & ~_UMASK)
         with os.fdopen(fd, mode) as f:
             f.temporary = Path(tmp)
@@ -111,8 +112,9 @@ def remove_stale_temporaries(path) -> list[Path]:
     A temporary file is ``.NAME.<pid>.<random>.tmp``; it is stale when no process has
     that PID and no process holds its lock (the writer, or a child forked with it, until
     both end). A file whose PID lives (another run, or a process that reused the PID) or
-    whose lock is held is kept: a live writer's file is never removed. Nothing is removed
-    where there are no file locks (Windows), nor a file named otherwise.
+    whose lock cannot be taken (held, or a file system without locks) is kept: a live
+    writer's file is never removed. Nothing is removed where there are no file locks
+    (Windows), nor a file named otherwise.
     """
     path = Path(path)
     prefix = f".{path.name}."
