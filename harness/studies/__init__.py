@@ -1,6 +1,7 @@
 """The studies layer, a tool of the harness: the paper's studies as data and code, run on
 Dask and stored run by run -- the run specs and their tasks (`runs`), their execution on
-Dask (`execute`) into the run store (`store`), a study end to end (`study`), one module
+Dask (`execute`) into the run store (`store`), what a cluster fault is (`faults`: no run's
+failure), a study end to end (`study`), one module
 per study (`frequency_response`, `damping`, `kw2`, `comparison`, `robustness`, ...), the
 verdict rule of the claims (`verdicts`), the throughput of study runs (`throughput`) and
 the command line (`cli`: ``python -m harness study``, ``python -m harness.studies``). It may import the runner (`harness.runner`), the layers
@@ -13,6 +14,7 @@ from harness import runner     # noqa: F401 -- ``studies.runner``: the runner th
 
 from harness.studies.runs import (ROLL_SIGNALS, TASKS, UpstreamError, compare_run, controller_fmu, cosim_run,
                                   cosim_spec, run_one, scenario_data, synthesis_spec, synthesize_run)
+from harness.studies.faults import ClusterFault
 from harness.studies.execute import Execution, attempt, dask_client, error_info, execute, record
 from harness.studies.study import run_study
 from harness.studies.frequency_response import (RESPONSE_OUTPUTS, FrequencyResponse, antiphase_response,
@@ -26,7 +28,7 @@ from harness.studies.throughput import throughput, throughput_markdown, update_s
 from harness.studies.cli import STUDIES, add_arguments, main, run
 
 __all__ = ["ROLL_SIGNALS", "TASKS", "UpstreamError", "compare_run", "controller_fmu", "cosim_run", "cosim_spec",
-           "run_one", "scenario_data", "synthesis_spec", "synthesize_run", "Execution", "attempt", "dask_client",
+           "run_one", "scenario_data", "synthesis_spec", "synthesize_run", "ClusterFault", "Execution", "attempt", "dask_client",
            "error_info", "execute", "record", "run_study", "RESPONSE_OUTPUTS", "FrequencyResponse",
            "antiphase_response", "pade_phase_limit_hz", "road_rms", "wheel_hop_hz", "Damping", "Kw2",
            "Comparison", "Robustness", "combine", "grade", "throughput", "throughput_markdown", "update_section",

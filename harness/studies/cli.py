@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import logging
 import os
+import shlex
 from pathlib import Path
 
 from harness.paths import DEFAULT_FMUS
@@ -37,6 +38,7 @@ from harness.studies.baselines import Baselines
 from harness.studies.comparison import Comparison
 from harness.studies.damping import Damping
 from harness.studies.execute import dask_client
+from harness.studies.faults import ClusterFault
 from harness.studies.figures import Figures
 from harness.studies.frequency_response import FrequencyResponse
 from harness.studies.kw2 import Kw2
@@ -45,6 +47,9 @@ from harness.studies.robustness import Robustness
 from harness.studies.study import COSIMULATING, overriding, run_study
 from harness.studies.throughput import throughput, throughput_markdown, update_section
 
+log = logging.getLogger(__name__)
+#: The exit status of a study stopped by a cluster fault (1: runs failed; 2: a usage error).
+CLUSTER_FAULT = 3
 #: The studies by command-line name.
 STUDIES = {s.name: s for s in (FrequencyResponse, Damping, Kw2, Comparison, Reduction, Baselines, Figures,
                                 Ablation, Robustness)}
@@ -138,7 +143,13 @@ def overrides(args: argparse.Namespace) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run ``args.name`` as parsed by `add_arguments`; returns the exit status."""
+    """Run ``args.name`` as parsed by `add_arguments`; returns the exit status.
+
+    Raises
+    ------
+    SystemExit
+        With `CLUSTER_FAULT` once the one line of a cluster fault is logged (`fault_line`).
+    """
     refuse_options(args)
     if args.scheduler and args.workers:
         raise SystemExit("--workers is for the local cluster; a --scheduler cluster has its own workers")
@@ -161,11 +172,37 @@ def run(args: argparse.Namespace) -> int:
     if not study.runs():
         doc = run_study(study, args.out, None, args.fmus, quick=args.quick, **inputs)
     else:
-        with dask_client(args.scheduler, args.workers) as client:
-            doc = run_study(study, args.out, client, args.fmus, quick=args.quick,
-                            retry_failed=args.retry_failed, progress=not args.no_progress, **inputs)
+        try:
+            with dask_client(args.scheduler, args.workers) as client:
+                doc = run_study(study, args.out, client, args.fmus, quick=args.quick,
+                                retry_failed=args.retry_failed, progress=not args.no_progress, **inputs)
+        except ClusterFault as fault:
+            log.error("%s", fault_line(study.name, fault, args))
+            raise SystemExit(CLUSTER_FAULT) from None     # an exit: `harness study` removes an --out left empty
     print(f"{study.name}: {doc['runs']['ok']} ok, {doc['runs']['failed']} failed; {args.out / 'summary.md'}")
     return 1 if doc["runs"]["failed"] else 0
+
+
+def resume_command(args: argparse.Namespace) -> str:
+    """The command line of ``args`` (the study's options as given), to run it again."""
+    words = ["python", "-m", "harness", "study", args.name, "--out", str(args.out)]
+    words += ["--quick"] * args.quick + ["--retry-failed"] * args.retry_failed + ["--no-progress"] * args.no_progress
+    for flag in ("--scheduler", "--workers", "--fmus", "--scenario"):
+        if getattr(args, _dest(flag)) is not None and not (flag == "--fmus" and args.fmus == DEFAULT_FMUS):
+            words += [flag, str(getattr(args, _dest(flag)))]
+    for text in args.set:
+        words += ["--set", text]
+    return shlex.join(words)
+
+
+def fault_line(name: str, fault: ClusterFault, args: argparse.Namespace) -> str:
+    """The one line a study stopped by a cluster fault ends with: the fault, the runs done
+    and not recorded, and the command that resumes it."""
+    runs = fault.execution
+    done = (f"{len(runs.records)} of {runs.planned} runs done and stored, the {runs.planned - len(runs.records)} "
+            "others not recorded" if runs is not None else "no run done")
+    return (f"study {name} stopped by a fault of the Dask cluster, not of its runs: {fault.what}; {done}; "
+            f"resume with the same command: {resume_command(args)}")
 
 
 def main(argv=None) -> int:

@@ -75,6 +75,9 @@ class Damping:
                 i, j = np.unravel_index(np.nanargmin(g), g.shape)
                 minima[name] = {"C_f": float(c[i]), "C_r": float(c[j]), "value": float(g[i, j])}
         results["minimum"] = minima
+        # A failed run leaves a hole: the minima are over the points that ran, and say so.
+        ok = int(np.isfinite(grids[..., 2]).sum())
+        results["grid_points"] = {"total": len(c) ** 2, "ok": ok}
         az, ay, total = self._values(runs, *self.paper)
         results["paper_point"] = {"C_f": self.paper[0], "C_r": self.paper[1], "az_wk_rms": az,
                                   "ay_wd_rms": ay, "sum": total}
@@ -110,11 +113,22 @@ class Damping:
         for name, value in zip(names, (az, ay, total)):
             if name in minima:
                 m = minima[name]
-                lines.append(f"| {name} | {m['C_f']:g}, {m['C_r']:g} | {m['value']:.4f} | {value:.4f} |")
+                at_paper = f"{value:.4f}" if np.isfinite(value) else "failed"
+                lines.append(f"| {name} | {m['C_f']:g}, {m['C_r']:g} | {m['value']:.4f} | {at_paper} |")
+        grid = "grid" if ok == len(c) ** 2 else f"{ok} of {len(c) ** 2} grid points that ran"
+        if ok < len(c) ** 2:
+            lines += ["", f"**Partial grid**: {len(c) ** 2 - ok} of the {len(c) ** 2} grid points failed (below); "
+                          f"the minima are over the {ok} that ran, and the grid's minimum may lie at a failed point."]
         if "sum" in minima:
             near = results["sum_within_near_percent"]["points"]
-            lines += ["", f"The paper's design point is {results['paper_point']['sum_above_minimum_percent']:.1f} % "
-                          f"above the grid minimum of the sum; {len(near)} grid points are within {self.near:g} % "
-                          f"of it (C_f {min(p[0] for p in near):g} ... {max(p[0] for p in near):g}, "
-                          f"C_r {min(p[1] for p in near):g} ... {max(p[1] for p in near):g} N s/m)."]
+            span = (f"(C_f {min(p[0] for p in near):g} ... {max(p[0] for p in near):g}, "
+                    f"C_r {min(p[1] for p in near):g} ... {max(p[1] for p in near):g} N s/m)")
+            if np.isfinite(total):
+                text = (f"The paper's design point is {results['paper_point']['sum_above_minimum_percent']:.1f} % "
+                        f"above the minimum of the sum over the {grid}; {len(near)} grid points are within "
+                        f"{self.near:g} % of it {span}.")
+            else:
+                text = (f"The paper's design point failed (no distance to the minimum). {len(near)} grid points are "
+                        f"within {self.near:g} % of the minimum of the sum over the {grid} {span}.")
+            lines += ["", text]
         return results, "\n".join(lines)

@@ -19,6 +19,7 @@ from harness.definition.config import ConfigError, toml_text
 from harness.definition.scenario import Scenario
 from harness.engine.files import finite_or_none, output_dir, write_atomic, write_json
 from harness.studies.execute import Execution, brief, execute
+from harness.studies.faults import ClusterFault
 from harness.studies.store import run_key
 
 #: The file of a study directory that records the study's inputs (`run_study`).
@@ -120,6 +121,39 @@ def study_inputs(study, quick: bool, overrides: dict, scenario=None) -> str:
             "# (python -m harness study NAME --scenario FILE --set KEY=VALUE).\n" + toml_text(doc))
 
 
+def write_progress(study, out, quick: bool, total_s: float, runs: Execution, results=None,
+                   summary: str | None = None, fault: str | None = None) -> dict:
+    """Write ``study.json`` and ``summary.md`` of `run_study` (atomically); returns the former's content.
+
+    Without ``summary`` the study is incomplete: the counts of the runs done, no
+    results, and why (``fault``, a `ClusterFault`'s, or running / interrupted).
+    """
+    failures = runs.failures
+    done = len(runs.records)
+    complete = summary is not None
+    doc = {"study": study.name, "quick": quick, "complete": complete, "fault": fault, "parameters": asdict(study),
+           "runs": {"total": runs.planned, "done": done, "ok": done - len(failures), "failed": len(failures),
+                    "reused": runs.reused, "executed": runs.executed},
+           "timing": {"execute_s": runs.wall_s, "total_s": total_s,
+                      "runs_elapsed_s": sum(r.get("elapsed_s", 0.0) for r in runs.records.values())},
+           "results": finite_or_none(results), "failures": failures}
+    write_json(out / "study.json", doc)
+    failed = [f"- `{f['key'][:12]}`: {brief(f['error'])}" for f in failures]
+    counts = (f"{done} of {runs.planned} runs done: {doc['runs']['ok']} ok, {len(failures)} failed "
+              f"({runs.reused} reused from {out / 'runs'}, {runs.executed} executed in {runs.wall_s:.1f} s).")
+    body = [summary] if complete else [
+        f"**Incomplete**: stopped by a fault of the Dask cluster, not of the runs: {fault}. The "
+        f"{runs.planned - done} runs not done are not recorded; run the same command again to finish "
+        "the study (the finished runs are reused). Nothing is graded before every run is done."
+        if fault else
+        "**Incomplete**: the study is running or was interrupted; run the same command again to "
+        "finish it (the finished runs are reused). Nothing is graded before every run is done."]
+    write_atomic(out / "summary.md", "\n".join([
+        f"# Study {study.name}{' (quick)' if quick else ''}{'' if complete else ' (incomplete)'}", "",
+        counts, "", *body, *(["", "## Failed runs", "", *failed] if failed else [])]) + "\n")
+    return doc
+
+
 def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_failed: bool = False,
               progress: bool = True, overrides: dict | None = None, scenario=None) -> dict:
     """Run a study: its missing runs on Dask, then ``study.json``, figures and ``summary.md``.
@@ -150,7 +184,7 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
     Returns
     -------
     dict
-        The content of ``study.json``: study, quick, complete, parameters, run counts
+        The content of ``study.json``: study, quick, complete, fault (None), parameters, run counts
         (total, done, ok, failed, reused, executed), timing (``execute_s`` of this
         invocation, ``runs_elapsed_s`` summed over all records), results and failures
         (spec, error type and message).
@@ -159,6 +193,10 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
     ------
     OutputError
         If ``out_dir`` is not a writable directory (before any run).
+    ClusterFault
+        If the cluster, not a run, stopped the study (`harness.studies.faults`):
+        ``study.json`` (its ``fault`` the fault) and ``summary.md`` are left incomplete,
+        with the counts of the runs done and no results; the same call resumes it.
     """
     out = output_dir(out_dir)
     start = time.perf_counter()
@@ -168,30 +206,15 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
     specs = [apply(spec) for spec in specs]
     write_atomic(out / INPUTS_FILE, study_inputs(study, quick, overrides, scenario))
 
-    def write(runs: Execution, results=None, summary: str | None = None) -> dict:
-        failures = runs.failures
-        done = len(runs.records)
-        complete = summary is not None
-        doc = {"study": study.name, "quick": quick, "complete": complete, "parameters": asdict(study),
-               "runs": {"total": runs.planned, "done": done, "ok": done - len(failures), "failed": len(failures),
-                        "reused": runs.reused, "executed": runs.executed},
-               "timing": {"execute_s": runs.wall_s, "total_s": time.perf_counter() - start,
-                          "runs_elapsed_s": sum(r.get("elapsed_s", 0.0) for r in runs.records.values())},
-               "results": finite_or_none(results), "failures": failures}
-        write_json(out / "study.json", doc)
-        failed = [f"- `{f['key'][:12]}`: {brief(f['error'])}" for f in failures]
-        counts = (f"{done} of {runs.planned} runs done: {doc['runs']['ok']} ok, {len(failures)} failed "
-                  f"({runs.reused} reused from {out / 'runs'}, {runs.executed} executed in {runs.wall_s:.1f} s).")
-        body = [summary] if complete else [
-            "**Incomplete**: the study is running or was interrupted; run the same command again to "
-            "finish it (the finished runs are reused)."]
-        write_atomic(out / "summary.md", "\n".join([
-            f"# Study {study.name}{' (quick)' if quick else ''}{'' if complete else ' (incomplete)'}", "",
-            counts, "", *body, *(["", "## Failed runs", "", *failed] if failed else [])]) + "\n")
-        return doc
+    def write(runs: Execution, results=None, summary: str | None = None, fault: str | None = None) -> dict:
+        return write_progress(study, out, quick, time.perf_counter() - start, runs, results, summary, fault)
 
-    runs = execute(specs, out, client, fmu_dir, retry_failed=retry_failed, label=study.name,
-                   progress=progress, on_record=write) if specs else Execution()
+    try:
+        runs = execute(specs, out, client, fmu_dir, retry_failed=retry_failed, label=study.name,
+                       progress=progress, on_record=write) if specs else Execution()
+    except ClusterFault as fault:       # no report from a part of the runs: it would grade what it lacks
+        write(fault.execution, fault=fault.what)
+        raise
     runs = _Overridden(**{f.name: getattr(runs, f.name) for f in fields(Execution)}, apply=apply)
     results, summary = study.report(runs, out)
     return write(runs, results, summary)
