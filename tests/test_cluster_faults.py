@@ -5,10 +5,12 @@ free port, no nanny: a killed worker stays dead): a worker killed mid-study is s
 and nothing is lost; the scheduler killed mid-study ends the study in one line (the
 fault, the command that resumes it, a non-zero status), only the runs that ran are
 stored, and that command on a new scheduler does the rest, and only the rest, to the
-uninterrupted study's results. In-process: a scheduler left without workers stops the
-study instead of waiting for ever; a run that kills every worker that runs it is
-recorded as its own failure (KilledWorker); records an earlier version stored as failed
-for runs that never ran are run again.
+uninterrupted study's results; a scheduler that cannot be reached ends it the same way.
+In-process: a scheduler left without workers stops the study instead of waiting for
+ever, and so does a task its workers cannot run; a run that kills every worker that
+runs it is recorded as its own failure (KilledWorker); records an earlier version stored
+as failed for runs that never ran are run again; a damping grid with failed points says
+its minima are over the points that ran.
 """
 import json
 import os
@@ -320,3 +322,16 @@ def test_a_damping_grid_with_failed_points_says_its_minima_are_over_the_points_t
     summary = (tmp_path / "summary.md").read_text()
     assert "**Partial grid**: 1 of the 9 grid points failed (below); the minima are over the 8 that ran" in summary
     assert "above the minimum of the sum over the 8 of 9 grid points that ran" in summary
+
+
+def test_a_scheduler_that_cannot_be_reached_ends_the_study_in_one_line(tmp_path):
+    out, port = tmp_path / "new" / "study", free_port()          # nothing listens there
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"}   # not 30 s
+    done = subprocess.run([sys.executable, "-m", "harness", "study", "damping", "--quick", "--out", str(out),
+                           "--scheduler", f"tcp://127.0.0.1:{port}", "--no-progress"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert done.returncode == 3 and done.stdout == ""
+    line, = done.stderr.strip().splitlines()
+    assert f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}" in line and "; no run done; resume with the " \
+        f"same command: python -m harness study damping --out {out} --quick --no-progress --scheduler" in line
+    assert not (tmp_path / "new").exists()          # the folders it made, still empty, removed

@@ -14,7 +14,9 @@ H-infinity designs).
 ``throughput`` measures the runs per second of study runs on 1 and 2 workers
 (docs/performance.md); ``python -m harness bench`` is the other benchmark, co-simulation
 against the monolithic reference. `add_arguments` and `run` are the command line of
-``python -m harness study`` and of ``python -m harness.studies`` (`main`).
+``python -m harness study`` and of ``python -m harness.studies`` (`main`). The exit
+status is 0, 1 if a run failed, 3 if a fault of the Dask cluster stopped the study
+(`harness.studies.faults`; the one line it ends with names the command that resumes it).
 
 Command line::
 
