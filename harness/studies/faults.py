@@ -16,6 +16,8 @@ down once, and the task is run again elsewhere; a task that takes down four work
 in a row is one that crashes its worker (a segfault in an FMU, the memory exhausted).
 It is recorded as the run's failure (type ``KilledWorker``, the last worker named), so
 that a study does not stop on it at every invocation; ``--retry-failed`` runs it again.
+Dask counts a death against every task the worker held, so a run queued on each of
+those workers with the crashing one is recorded so too (rare: it must be on all four).
 """
 from __future__ import annotations
 
