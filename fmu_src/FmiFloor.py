@@ -9,6 +9,12 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 N_INPUTS, N_OUTPUTS = 64, 64    # more than any call of the project's systems moves
 
 
+def _run(vrs):
+    """slice of ``vrs`` if they are a contiguous ascending run, else None."""
+    first = vrs[0] if vrs else 0
+    return slice(first, first + len(vrs)) if vrs == list(range(first, first + len(vrs))) else None
+
+
 class FmiFloor(Fmi2Slave):
     """Real inputs u0.., outputs y0..; doStep returns at once."""
 
@@ -25,14 +31,29 @@ class FmiFloor(Fmi2Slave):
                 getter=lambda i=i: self.values[i],
                 setter=None if output else lambda value, i=i: self.values.__setitem__(i, value)))
 
+    # As the project's slaves do on the step path (`semiactive.fmi.entry`): the references
+    # compared with the last ones, a contiguous run read or written as one slice.
+    checked_get = checked_set = None
+
     def get_real(self, vrs):
+        if vrs != self.checked_get:
+            self.checked_get, self.get_run = vrs, _run(vrs)
+        run = self.get_run
+        if run is not None:
+            return self.values[run]
         v = self.values
         return [v[vr] for vr in vrs]
 
     def set_real(self, vrs, values):
-        v = self.values
-        for vr, value in zip(vrs, values):
-            v[vr] = value
+        if vrs != self.checked_set:
+            self.checked_set, self.set_run = vrs, _run(vrs)
+        run = self.set_run
+        if run is not None:
+            self.values[run] = values
+        else:
+            v = self.values
+            for vr, value in zip(vrs, values):
+                v[vr] = value
 
     def do_step(self, current_time, step_size):
         return True

@@ -3,6 +3,7 @@ lets an exception out."""
 from __future__ import annotations
 
 import math
+from operator import itemgetter
 from xml.etree.ElementTree import Element
 
 from pythonfmu import Fmi2Slave
@@ -51,6 +52,15 @@ def _setter(kind: str):
     return set_
 
 
+def _access(vrs):
+    """How the step path reads or writes ``vrs`` in the table's list in one operation:
+    (slice, None) for a contiguous ascending run, else (None, an itemgetter of them)."""
+    first = vrs[0] if vrs else 0
+    if vrs == list(range(first, first + len(vrs))):
+        return slice(first, first + len(vrs)), None
+    return None, itemgetter(*vrs)            # two or more references: a tuple
+
+
 def get_real(slave, vrs) -> list[float]:
     """``Fmi2Slave.get_real`` on the slave's `VariableTable` (``slave.table``); before
     initialization has ended, the outputs of the current parameters."""
@@ -60,10 +70,13 @@ def get_real(slave, vrs) -> list[float]:
             if table.wrong_references("real", vrs):
                 return _get_other_real(slave, vrs)
             table.checked_get = vrs
+            table.get_run, table.get_items = _access(vrs)
         if table.stale and not table.frozen:
             table.initial_outputs()
-        v = table.values
-        return [v[vr] for vr in vrs]
+        run = table.get_run
+        if run is not None:                  # one slice instead of a value at a time
+            return table.values[run]
+        return list(table.get_items(table.values))
     except Exception as error:
         table.crash("fmi2GetReal", error)
         return [math.nan] * len(vrs)
@@ -76,13 +89,18 @@ _set_other_real = _setter("real")
 def set_real(slave, vrs, values) -> None:
     """``Fmi2Slave.set_real`` on the slave's `VariableTable`."""
     table = slave.table
-    if vrs == table.checked_set or table.inputs.issuperset(vrs):   # the step path: inputs
-        table.checked_set = vrs                                      # need no moment check
+    if vrs != table.checked_set:
+        if not table.inputs.issuperset(vrs):   # not only inputs: checked one by one
+            return _set_other_real(slave, vrs, values)
+        table.checked_set = vrs                 # inputs need no moment check
+        table.set_run = _access(vrs)[0]
+    run = table.set_run
+    if run is not None:                         # the step path: one slice assignment (pythonfmu
+        table.values[run] = values              # passes as many values as references)
+    else:
         v = table.values
         for vr, value in zip(vrs, values):
             v[vr] = value
-    else:
-        _set_other_real(slave, vrs, values)
 
 
 def setup_experiment(slave, start_time, stop_time=None, tolerance=None) -> None:

@@ -164,9 +164,14 @@ class VariableTable:
         self.input_slice = self.group("input") if self.inputs else slice(0, 0)
         self.output_slice = self.group("output")
         # The last value references found to be Real (get) and inputs (set): the step
-        # path compares a list instead of testing every reference again.
+        # path compares a list instead of testing every reference again; and how it reads
+        # and writes them (`entry._access`: a slice of a contiguous run; else an itemgetter, or
+        # one by one).
         self.checked_get: list[int] = []
         self.checked_set: list[int] = []
+        self.get_run: slice | None = slice(0, 0)
+        self.set_run: slice | None = slice(0, 0)
+        self.get_items = None
         for vr, var in enumerate(variables):
             cls = _pythonfmu_type(var.start)
             continuous = cls is Real and var.causality != "parameter"
