@@ -8,10 +8,12 @@ time is what a user waits; process CPU time is nearly independent of other load 
 machine, so both are reported. docs/performance.md records the figures.
 
 The FMI floor: the FMI calls of one co-simulated step, as the run made them (for this
-scenario three fmi2DoStep, fmi2GetReal of 4, 23 and 4 values, fmi2SetReal of 8 values
+scenario three fmi2DoStep, fmi2GetReal of 4, 31 and 4 values, fmi2SetReal of 8 values
 twice), made the master's way (`Slave.bound_call`) on an FMU that does nothing
 (``fmu_src/FmiFloor.py``, built for the run as the project's FMUs are, by
-build_fmu.build_fmu): what a co-simulated step costs before any model code runs.
+build_fmu.build_fmu), one instance per component of the run: what a co-simulated step
+costs before any model code runs. The limit, (mono + floor) / co-sim per step, is the
+share of it the co-simulation reaches.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time as clock
+from contextlib import ExitStack
 from pathlib import Path
 
 from harness import runner
@@ -33,41 +36,48 @@ from harness.definition.scenario import Scenario
 FLOOR_SOURCE = FMU_SOURCES / "FmiFloor.py"
 
 
-def fmi_floor(calls, repeat: int = 5, steps: int = 20000) -> float:
-    """s per step of ``calls`` ((name, number of values), a run's ``info["fmi_calls"]``) on
-    the do-nothing FMU; median of ``repeat``."""
-    with tempfile.TemporaryDirectory(prefix="fmi_floor_") as tmp:
+def fmi_floor(calls, repeat: int = 5, steps: int = 20000) -> tuple[float, float]:
+    """s per step, wall and CPU, of ``calls`` ((name, number of values, component), a run's
+    ``info["fmi_calls"]``) on the do-nothing FMU, one instance per component as in the run
+    (each instance sees the calls of its component); medians of ``repeat``."""
+    with tempfile.TemporaryDirectory(prefix="fmi_floor_") as tmp, ExitStack() as stack:
         # Built as every FMU of the project, its loader included (build_fmu.build_fmu): the
         # floor then includes the loader's forwarding, as the co-simulation's FMUs do.
         if str(ROOT) not in sys.path:
             sys.path.insert(0, str(ROOT))
         from build_fmu import build_fmu
         build_fmu(FLOOR_SOURCE, Path(tmp) / "FmiFloor.fmu")
-        with Slave(Path(tmp) / "FmiFloor.fmu", "floor") as slave:
-            slave.instantiate()
-            slave.enter_initialization()
-            slave.exit_initialization()
+        slaves = {}
+        for _, _, component in calls:
+            if component not in slaves:
+                slave = stack.enter_context(Slave(Path(tmp) / "FmiFloor.fmu", component))
+                slave.instantiate()
+                slave.enter_initialization()
+                slave.exit_initialization()
+                slaves[component] = slave
+        bound, keep = [], []
+        for call, n, component in calls:
+            slave = slaves[component]
+            if call == "fmi2DoStep":
+                bound.append(slave.bound_call(call, ctypes.c_double(0.0), ctypes.c_double(1e-3), 1))
+                continue
             inputs = slave.vr(*(v.name for v in slave.md.modelVariables if v.causality == "input"))
             outputs = slave.vr(*(v.name for v in slave.md.modelVariables if v.causality == "output"))
-            values = (ctypes.c_double * max(len(inputs), len(outputs)))()
-            bound = []
-            for call, n in calls:
-                if call == "fmi2DoStep":
-                    bound.append(slave.bound_call(call, ctypes.c_double(0.0), ctypes.c_double(1e-3), 1))
-                else:
-                    refs = outputs if call == "fmi2GetReal" else inputs
-                    if call not in ("fmi2GetReal", "fmi2SetReal") or n > len(refs):
-                        raise ValueError(f"the FMI floor cannot time {call} of {n} values: FmiFloor.fmu "
-                                         f"has {len(inputs)} inputs and {len(outputs)} outputs")
-                    bound.append(slave.bound_call(call, (ctypes.c_uint * n)(*refs[:n]), n, values))
-            times = []
-            for _ in range(repeat):
-                t0 = clock.perf_counter()
-                for _ in range(steps):
-                    for call in bound:
-                        call()
-                times.append((clock.perf_counter() - t0) / steps)
-    return statistics.median(times)
+            refs = outputs if call == "fmi2GetReal" else inputs
+            if call not in ("fmi2GetReal", "fmi2SetReal") or n > len(refs):
+                raise ValueError(f"the FMI floor cannot time {call} of {n} values: FmiFloor.fmu "
+                                 f"has {len(inputs)} inputs and {len(outputs)} outputs")
+            keep.append((ctypes.c_double * n)())
+            bound.append(slave.bound_call(call, (ctypes.c_uint * n)(*refs[:n]), n, keep[-1]))
+        walls, cpus = [], []
+        for _ in range(repeat):
+            t0, c0 = clock.perf_counter(), clock.process_time()
+            for _ in range(steps):
+                for call in bound:
+                    call()
+            walls.append((clock.perf_counter() - t0) / steps)
+            cpus.append((clock.process_time() - c0) / steps)
+    return statistics.median(walls), statistics.median(cpus)
 
 
 def bench(fmu_dir, repeat: int = 5) -> dict:
@@ -82,7 +92,9 @@ def bench(fmu_dir, repeat: int = 5) -> dict:
         ``mono_cpu_s``; ``real_time_factor`` (simulated over stepping wall time),
         ``us_per_step``, and the co-simulation over monolithic ratios ``ratio`` (wall) and
         ``cpu_ratio``, each the median of the per-repeat ratios; ``fmi_calls``, the number
-        of FMI calls per step, and ``fmi_floor_us``, their `fmi_floor` per step in us.
+        of FMI calls per step, ``fmi_floor_us`` and ``fmi_floor_cpu_us``, their `fmi_floor`
+        per step in us (wall, CPU); ``limit`` and ``cpu_limit``, the share of the pythonfmu
+        limit the co-simulation reaches, (mono + floor) / co-sim per step (wall, CPU).
     """
     design = "hinf_susp" if "hinf_susp" in available_designs(fmu_dir) else "passive"
     scenario = Scenario.load(SCENARIOS_DIR / "paper_antiphase.toml").with_overrides(
@@ -91,21 +103,24 @@ def bench(fmu_dir, repeat: int = 5) -> dict:
     for _ in range(repeat):
         runs.append((runner.run(scenario, fmu_dir).info, runner.reference(scenario, fmu_dir).info))
     calls = runs[0][0]["fmi_calls"]
-    floor = fmi_floor(calls, repeat)
+    floor, floor_cpu = fmi_floor(calls, repeat)
 
     def median(f):
         return statistics.median(f(c, m) for c, m in runs)
 
     step_s, steps = median(lambda c, m: c["step_time_s"]), runs[0][0]["steps"]
+    cpu_s, mono_s, mono_cpu_s = (median(lambda c, m: c["step_cpu_s"]), median(lambda c, m: m["step_time_s"]),
+                                 median(lambda c, m: m["step_cpu_s"]))
     return {"design": design, "steps": steps, "duration_s": scenario.duration, "repeat": repeat,
-            "cosim_step_s": step_s, "cosim_cpu_s": median(lambda c, m: c["step_cpu_s"]),
+            "cosim_step_s": step_s, "cosim_cpu_s": cpu_s,
             "cosim_wall_s": median(lambda c, m: c["wall_time_s"]),
-            "mono_step_s": median(lambda c, m: m["step_time_s"]),
-            "mono_cpu_s": median(lambda c, m: m["step_cpu_s"]),
+            "mono_step_s": mono_s, "mono_cpu_s": mono_cpu_s,
             "real_time_factor": scenario.duration / step_s, "us_per_step": 1e6 * step_s / steps,
             "ratio": median(lambda c, m: c["step_time_s"] / m["step_time_s"]),
             "cpu_ratio": median(lambda c, m: c["step_cpu_s"] / m["step_cpu_s"]),
-            "fmi_calls": len(calls), "fmi_floor_us": 1e6 * floor}
+            "fmi_calls": len(calls), "fmi_floor_us": 1e6 * floor, "fmi_floor_cpu_us": 1e6 * floor_cpu,
+            "limit": (mono_s / steps + floor) / (step_s / steps),
+            "cpu_limit": (mono_cpu_s / steps + floor_cpu) / (cpu_s / steps)}
 
 
 def report(b: dict) -> str:
@@ -120,8 +135,11 @@ def report(b: dict) -> str:
         f"monolithic reference     {b['mono_step_s']:.3f} s wall  ({rt / b['mono_step_s']:.1f} x real time), "
         f"{b['mono_cpu_s']:.3f} s CPU ({rt / b['mono_cpu_s']:.1f} x)",
         f"ratio co-sim / mono      {b['ratio']:.2f} wall, {b['cpu_ratio']:.2f} CPU",
-        f"FMI floor                {b['fmi_floor_us']:.1f} us/step (the same {b['fmi_calls']} FMI calls on an FMU "
-        f"that does nothing); co-sim - mono {b['us_per_step'] - 1e6 * b['mono_step_s'] / b['steps']:.1f} us/step",
+        f"FMI floor                {b['fmi_floor_us']:.1f} us/step wall, {b['fmi_floor_cpu_us']:.1f} CPU (the same "
+        f"{b['fmi_calls']} FMI calls on an FMU that does nothing); co-sim - mono "
+        f"{b['us_per_step'] - 1e6 * b['mono_step_s'] / b['steps']:.1f} us/step",
+        f"pythonfmu limit          (mono + floor) / co-sim {100 * b['limit']:.0f} % wall, "
+        f"{100 * b['cpu_limit']:.0f} % CPU",
     ])
 
 

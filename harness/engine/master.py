@@ -311,6 +311,13 @@ def _events(events, start: float, step: float, n_steps: int, slaves, feeds):
     return out
 
 
+def _doubles(buffer) -> memoryview:
+    """A flat, writable memoryview of the doubles of ``buffer`` (a C-contiguous numpy array or
+    ctypes array of doubles; an empty one may hold no doubles at all)."""
+    view = memoryview(buffer)
+    return view.cast("B").cast("d") if view.nbytes else memoryview(bytearray()).cast("d")
+
+
 def _failed(ops, i: int, status: int, start_time: float, k: int, h: float) -> None:
     """Step k's call ``i`` returned ``status``, not fmi2OK: check it (`Slave.check` raises
     for worse than fmi2Warning) and, after a warning, make the rest of the step's calls,
@@ -361,7 +368,7 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
     Result
         ``info`` holds ``steps``, ``wall_time_s`` (loading to freeing), ``step_time_s``
         (the stepping loop), ``step_cpu_s`` (its process CPU time) and ``fmi_calls``
-        (the FMI calls of one step in order, as (name, number of values)).
+        (the FMI calls of one step in order, as (name, number of values, component)).
 
     Raises
     ------
@@ -413,8 +420,11 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
             on_rows(tuple(record), times[:1], rows[:1, plan.columns])
         log.info("%s: %d steps of %g s, %d variables recorded", system.name, n_steps, h, len(record))
 
+        # A recorded row: one slice assignment between two memoryviews of doubles (a memcpy,
+        # 0.6 of the instructions of numpy's row assignment).
+        width, flat, bus = len(plan.bus_array), _doubles(rows), _doubles(plan.bus)
         t_loop, cpu_loop = clock.perf_counter(), clock.process_time()
-        bus, time, next_event = plan.bus_array, plan.time, min(scheduled, default=n_steps)
+        time, next_event = plan.time, min(scheduled, default=n_steps)
         with tqdm(total=n_steps, unit="step", disable=not progress, delay=2.0, mininterval=0.5,
                   leave=False) as bar:
             for k0 in range(0, n_steps, _CHUNK):
@@ -430,7 +440,8 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
                         if status:
                             _failed(ops, calls.index(op), status, start_time, k, h)
                             break
-                    rows[k + 1] = bus
+                    j = (k + 1) * width
+                    flat[j:j + width] = bus
                 if on_rows is not None:
                     done = slice(k0 + 1, min(k0 + _CHUNK, n_steps) + 1)
                     on_rows(tuple(record), times[done], rows[done][:, plan.columns])
@@ -438,7 +449,7 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
         t_done, cpu_done = clock.perf_counter(), clock.process_time()
     info = {"steps": n_steps, "wall_time_s": clock.perf_counter() - t_wall,
             "step_time_s": t_done - t_loop, "step_cpu_s": cpu_done - cpu_loop,
-            "fmi_calls": tuple((call, len(variables)) for _, _, call, variables, _ in ops
+            "fmi_calls": tuple((call, len(variables), slave.name) for _, slave, call, variables, _ in ops
                                if call.startswith("fmi2"))}
     log.info("%s: %d steps in %.3f s (%.1f x real time)", system.name, n_steps, t_done - t_loop,
              n_steps * h / (t_done - t_loop))
