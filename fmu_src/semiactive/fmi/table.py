@@ -7,8 +7,6 @@ import math
 import re
 import sys
 from dataclasses import dataclass
-from pathlib import Path
-from xml.etree.ElementTree import parse
 
 import numpy as np
 
@@ -57,6 +55,14 @@ _STATE_KINDS = {"real": (Real, np.float64), "integer": (Integer, np.int64),
 _NO_VALUE = {"real": math.nan, "integer": 0, "boolean": False, "string": ""}
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*(e[-+]?\d+)?|nan|inf)")
 _CAST = {"real": float, "integer": int, "boolean": bool, "string": str}
+
+#: A step may start this fraction of its size h away from where the last one ended
+#: (absolute: h / 1000 at any t). Hosts round their times: t_k = k h and t_k-1 + h differ
+#: by an ulp or two of t (t * 2.2e-16), below h / 1000 up to t = 4.5e9 s (140 years) at
+#: h = 1 ms; a real gap or overlap (a step skipped or taken twice) is a whole step. The
+#: inputs are held over a step, so a start h / 1000 off changes nothing the FMU computes.
+#: (Relative to t, as before, it let a step skip 0.5 s at t = 1e9.)
+TIME_TOLERANCE = 1e-3
 
 #: The modes of an instance (FMI 2.0 co-simulation state machine, as far as the slave
 #: sees it: pythonfmu forwards the calls without checking their order).
@@ -154,8 +160,8 @@ class VariableTable:
         self.next_time = 0.0       # the time the next fmi2DoStep must start at
         self.step = math.nan       # the last step size accepted, and its sub-steps
         self.substeps = 1
+        self.slack = 0.0           # TIME_TOLERANCE * step: how far a step's start may be off
         self._last_refusal = ""    # a refusal repeated step after step is logged once
-        self._foreign: str | None = None   # `foreign_code`, once computed
         self.kinds = {kind: [i for i, v in enumerate(variables) if _pythonfmu_type(v.start) is cls]
                       for kind, (cls, _) in _STATE_KINDS.items()}
         self.kind_of = [next(k for k, (cls, _) in _STATE_KINDS.items() if _pythonfmu_type(v.start) is cls)
@@ -273,45 +279,15 @@ class VariableTable:
                 for problem in [range_problem(var.name, self.values[vr], var.min, var.max, var.unit)] if problem]
 
     # -- Life cycle ------------------------------------------------------------------------
-    def foreign_code(self) -> str:
-        """Why the variables this code declares are not those of the FMU's
-        modelDescription.xml ('' if they are, or if there is none to compare with).
-
-        In a Python host the FMU runs in the host's interpreter, and ``import semiactive``
-        gives the copy the process imported first: a harness of another version, or a
-        second FMU built from other sources. Its variables would then sit at other value
-        references than the model description says, and every value would be read from
-        the wrong place, silently. Checked once per instance (an XML parse, ~1 ms)."""
-        if self._foreign is None:
-            self._foreign = ""
-            try:
-                path = Path(self.slave.resources).parent / "modelDescription.xml"
-                theirs = [v.get("name") for v in parse(path).getroot().find("ModelVariables")]
-            except Exception:                  # no model description (the builder's instance)
-                return ""
-            ours = [v.name for v in self.variables]
-            if ours != theirs:
-                i = next((i for i, (a, b) in enumerate(zip(ours, theirs)) if a != b), min(len(ours), len(theirs)))
-                package = getattr(sys.modules.get(__name__.partition(".")[0]), "__file__", "?")
-                self._foreign = (
-                    f"this FMU's code declares other variables than its modelDescription.xml (value "
-                    f"reference {i}: {ours[i] if i < len(ours) else 'none'!r} here, "
-                    f"{theirs[i] if i < len(theirs) else 'none'!r} there): the process had imported "
-                    f"the package semiactive from {Path(package).parent} before, another version than "
-                    f"this FMU's; run the FMU in a process that has not, or rebuild it from those sources")
-        return self._foreign
-
     def initial_outputs(self) -> None:
         """The outputs of the current parameters (``slave.start()``), if not yet computed."""
         if self.stale:
             self.stale = False
-            foreign = self.foreign_code()
-            problems = [foreign] if foreign else self.range_problems()
-            if not foreign:
-                try:
-                    problems += self.slave.start()
-                except Exception as error:         # e.g. a design file that cannot be read
-                    problems.append(f"the FMU could not start ({type(error).__name__}: {error})")
+            problems = self.range_problems()
+            try:
+                problems += self.slave.start()
+            except Exception as error:         # e.g. a design file that cannot be read
+                problems.append(f"the FMU could not start ({type(error).__name__}: {error})")
             self.problems = list(dict.fromkeys(problems))   # a rule checked twice is said once
 
     def exit_initialization(self) -> None:
@@ -335,9 +311,11 @@ class VariableTable:
         if not (math.isfinite(time) and math.isfinite(step) and step > 0.0):
             return (f"fmi2DoStep(t = {time!r}, h = {step!r}) is not allowed: finite t and a "
                     f"finite step h > 0")
-        if abs(time - self.next_time) > 1e-9 * max(1.0, abs(self.next_time)):
+        # next_time is the host's own time + step of the last step: nothing accumulates here.
+        if not abs(time - self.next_time) <= TIME_TOLERANCE * step:
             return (f"the step starts at t = {time!r} s and the last one ended at {self.next_time!r} s: "
-                    f"FMI 2.0 needs each step to start where the last ended")
+                    f"FMI 2.0 needs each step to start where the last ended (to {TIME_TOLERANCE:g} of "
+                    f"the step, {TIME_TOLERANCE * step:g} s)")
         max_step = getattr(slave, "max_step", math.inf)
         if step > max_step:
             return f"step size h = {step!r} s is not allowed: at most {max_step:g} s"
@@ -348,7 +326,7 @@ class VariableTable:
                 return (f"step size h = {step!r} s is not allowed: an integer multiple of "
                         f"{multiple:g} s (the step the FMU is discretised for), at most {max_step:g} s")
             self.substeps = n
-        self.step = step
+        self.step, self.slack = step, TIME_TOLERANCE * step
         return ""
 
     # -- FMU state -------------------------------------------------------------------------
