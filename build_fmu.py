@@ -286,11 +286,15 @@ def install_loader(fmu_path: Path, python: str | None = None) -> bool:
     ``binaries/linux64/<MODEL>.so`` becomes the loader, fmu_src/native/pythonfmu_loader.c compiled
     with gcc (``$CC`` if set) for this FMU, and pythonfmu's binary moves next to it as
     ``<MODEL>.pythonfmu.so``. The loader loads the Python C API globally when the host
-    has none, points a Python it has to start at ``python`` (default: this interpreter,
-    ``sys.executable``, so its virtual environment), and fixes pythonfmu 0.7.0's
-    use-after-free at exit; the file's comment says how. Baked in: the paths of this
-    interpreter's libpython (sysconfig LIBDIR/INSTSONAME, then the soname alone) and of
-    ``python``, so the FMU is bound to this Python installation (docs/fmus.md). The
+    has none, starts a Python it has to start itself, isolated, with ``python`` as its
+    program (default: this interpreter, ``sys.executable``, so its virtual environment),
+    checks the arguments pythonfmu takes on trust (the GUID, the resource location, NULL
+    pointers), escapes '%' in every message to the host's logger, keeps pythonfmu from
+    re-creating the slave's classes on every instantiation, and fixes pythonfmu 0.7.0's
+    use-after-free at exit; the file's comment says how. Baked in: the modelDescription's
+    guid, the paths of this interpreter's libpython (sysconfig LIBDIR/INSTSONAME, then the
+    soname alone) and of ``python``, so the FMU is bound to this Python installation
+    (docs/fmus.md); compiled against this Python's ``Python.h`` (its PyConfig struct). The
     modelDescription.xml is unchanged. Idempotent: an FMU that has the loader gets a
     freshly compiled one.
 
@@ -300,7 +304,7 @@ def install_loader(fmu_path: Path, python: str | None = None) -> bool:
     Raises
     ------
     RuntimeError
-        If there is no C compiler or it fails.
+        If there is no C compiler or it fails, or this Python has no ``Python.h``.
     """
     fmu_path = Path(fmu_path)
     if not sys.platform.startswith("linux"):
@@ -329,7 +333,12 @@ def install_loader(fmu_path: Path, python: str | None = None) -> bool:
     if not sysconfig.get_config_var("Py_ENABLE_SHARED"):
         log.warning("%s: %s is a static Python: only a Python host can run this FMU",
                     fmu_path.name, sys.executable)
-    config = {"LOADER_MODEL": model, "LOADER_REAL_BINARY": f"{model}{REAL_SUFFIX}",
+    include = sysconfig.get_paths()["include"]
+    if not (Path(include) / "Python.h").is_file():
+        raise RuntimeError(f"install_loader: {include} has no Python.h; the loader needs this Python's "
+                           f"headers (its PyConfig struct) to start the interpreter in C hosts")
+    config = {"LOADER_MODEL": model, "LOADER_GUID": md.get("guid"),
+              "LOADER_REAL_BINARY": f"{model}{REAL_SUFFIX}",
               "LOADER_LIBPYTHON": os.path.join(libdir, soname),
               "LOADER_LIBPYTHON_SONAME": soname,
               "LOADER_PYTHON": os.path.abspath(python or sys.executable)}   # not resolved: the venv's
@@ -339,9 +348,9 @@ def install_loader(fmu_path: Path, python: str | None = None) -> bool:
             "".join(f"#define {key} {_c_string(value)}\n" for key, value in config.items()))
         loader = tmp / f"{model}.so"
         command = [compiler, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-shared", "-fPIC",
-                   "-fvisibility=hidden", f"-I{_fmi_headers()}", f"-I{tmp}",
+                   "-fvisibility=hidden", f"-I{_fmi_headers()}", f"-I{include}", f"-I{tmp}",
                    '-DLOADER_CONFIG="loader_config.h"', "-o", str(loader), str(LOADER_SOURCE),
-                   "-Wl,-z,nodelete", "-Wl,--no-undefined", "-pthread", "-ldl"]
+                   "-Wl,--no-undefined", "-pthread", "-ldl"]
         done = subprocess.run(command, capture_output=True, text=True)
         if done.returncode:
             raise RuntimeError(f"install_loader: compiling {LOADER_SOURCE.name} failed:\n"

@@ -16,11 +16,16 @@ PYTHONHOME/PYTHONPATH, PATH=/usr/bin:/bin):
   + - * /, and host.c is compiled with -ffp-contract=off), on the same CPU. A difference
   would be a real one (another numpy, a lost digit: 17 significant digits round-trip
   every double);
+- the host's PYTHONHOME (the base installation, a missing folder, /usr), PYTHONPATH (a
+  planted numpy.py, also in the working directory) and PYTHONIOENCODING=bogus change
+  nothing: the interpreter the loader starts is isolated (before, these ended the host
+  with exit 1, gave NULL without a word, or ran the planted numpy);
 - a failed load is reported through the host's logger, naming what is missing;
 - the fmpy command line simulates each FMU, repeatedly, and exits 0;
 - a plain Python process (fmpy only, no harness code) loads and frees all three FMUs
   several times and exits 0;
-- under valgrind (if installed), no invalid memory access in an FMU binary at exit.
+- under valgrind (if installed), no invalid memory access in an FMU binary at exit, in
+  fmpy and in the C host (where the loader finalizes the interpreter it started).
 
 On pythonfmu's own binaries these fail: the C host cannot load the FMU (``undefined
 symbol: _Py_NoneStruct``), with libpython preloaded it finds the wrong standard library
@@ -174,30 +179,42 @@ def test_every_fmu_ships_the_loader(fmu_dir):
         assert b"_Py_NoneStruct" not in loader and b"PyGILState_Ensure" not in loader
 
 
+#: A numpy.py that leaves a mark when it is executed, planted on the host's PYTHONPATH.
+PLANTED_NUMPY = "open(__file__ + '.executed', 'w').close()\nraise ImportError('the planted numpy')\n"
+
 ENVIRONMENTS = {
     # Nothing: the loader loads the build environment's libpython and points the
     # interpreter at the environment's python (its pyvenv.cfg, its site-packages).
-    "bare": lambda: bare_environment(),
-    # The host's own choice is respected: PYTHONHOME (the base installation) and the
-    # environment's site-packages on PYTHONPATH.
-    "pythonhome-pythonpath": lambda: bare_environment(
+    "bare": lambda planted: bare_environment(),
+    # The loader's interpreter is isolated (like python -I): the host's PYTHONHOME,
+    # PYTHONPATH and PYTHONIOENCODING change nothing. Before: a PYTHONHOME of the base
+    # installation was used, a wrong one or PYTHONIOENCODING=bogus ended the host
+    # (exit 1), PYTHONHOME=/usr gave NULL without a word, a numpy.py on PYTHONPATH ran.
+    "pythonhome-pythonpath": lambda planted: bare_environment(
         PYTHONHOME=sys.base_prefix,
         PYTHONPATH=os.pathsep.join(dict.fromkeys((sysconfig.get_paths()["purelib"],
                                                   sysconfig.get_paths()["platlib"])))),
+    "pythonhome-missing": lambda planted: bare_environment(PYTHONHOME="/nonexistent/python"),
+    "pythonhome-usr": lambda planted: bare_environment(PYTHONHOME="/usr"),
+    "pythonioencoding-bogus": lambda planted: bare_environment(PYTHONIOENCODING="bogus"),
+    "planted-numpy": lambda planted: bare_environment(PYTHONPATH=str(planted)),
 }
 
 
 @needs_gcc
 @pytest.mark.parametrize("setting", ENVIRONMENTS)
-def test_c_host_steps_the_plant_like_fmpy_and_exits_cleanly(host, plant, reference, setting):
-    env = ENVIRONMENTS[setting]()
+def test_c_host_steps_the_plant_like_fmpy_and_exits_cleanly(host, plant, reference, setting, tmp_path):
+    (tmp_path / "numpy.py").write_text(PLANTED_NUMPY)
+    env = ENVIRONMENTS[setting](tmp_path)
     for run in range(3 if setting == "bare" else 1):      # the old exit crash was every run
-        done = run_host(host, plant[3], env)
+        done = subprocess.run([str(host), "--python-info", *plant[3]], env=env, cwd=tmp_path,
+                              capture_output=True, text=True, timeout=300)   # numpy.py in the CWD too
         assert done.returncode == 0, (run, done.returncode, done.stderr[-3000:])
         info = python_info(done.stderr)
         # The embedded interpreter runs this environment's numpy (the reference's binary):
         assert info["numpy"] == numpy.__file__, info
-        assert info["prefix"] == (sys.prefix if setting == "bare" else sys.base_prefix), info
+        assert info["prefix"] == sys.prefix, info
+        assert not (tmp_path / "numpy.py.executed").exists()
         rows = rows_of(done.stdout)
         assert len(rows) == N_STEPS
         assert [row[0] for row in rows] == [(k + 1) * STEP for k in range(N_STEPS)]
@@ -299,6 +316,20 @@ def test_no_invalid_memory_access_in_the_fmu_at_exit(fmu_dir):
     done = subprocess.run([VALGRIND, "--error-limit=no", *cli, "simulate", str(fmu_dir / "VehiclePlant.fmu"),
                            "--stop-time", "0.01", "--output-interval", "1e-3"],
                           env=bare_environment(), capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-3000:]
+    blocks = re.split(r"\n==\d+== \n", done.stderr)
+    in_fmu = [b for b in blocks if re.search(r"==\d+== (Invalid|Conditional|Use of|Syscall|Mismatched)", b)
+              and ("binaries/linux64/" in b or "finalizePythonInterpreter" in b)]
+    assert not in_fmu, "\n\n".join(in_fmu)[-4000:]
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(VALGRIND is None, reason="valgrind checks the exit of the interpreter the loader started")
+def test_no_invalid_memory_access_in_the_fmu_at_exit_of_a_c_host(host, plant):
+    """The C host: the loader starts Python in a thread of its own and finalizes it from its
+    exit handler; memcheck's errors whose stack runs through an FMU binary: none."""
+    done = subprocess.run([VALGRIND, "--error-limit=no", str(host), plant[3][0], *plant[3][1:4], "10",
+                           *plant[3][5:]], env=bare_environment(), capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-3000:]
     blocks = re.split(r"\n==\d+== \n", done.stderr)
     in_fmu = [b for b in blocks if re.search(r"==\d+== (Invalid|Conditional|Use of|Syscall|Mismatched)", b)

@@ -112,8 +112,8 @@ class _HostLogger:
         """Send an error message straight to the host if its debug logging is off; whether sent."""
         if self.debug_logging is None or self.debug_logging.value:
             return False
-        # The message is a printf format for the host: '%' written as '%%'.
-        self._log(self._environment, self._name, 3, b"logStatusError", message.replace("%", "%%").encode())
+        # The logger found is the loader's, which doubles '%' for the host (its printf format).
+        self._log(self._environment, self._name, 3, b"logStatusError", message.encode())
         return True
 
 
@@ -231,7 +231,7 @@ class VariableTable:
     def wrong_references(self, kind: str, vrs) -> str:
         """'' if every reference in ``vrs`` is a variable of ``kind``; else the problem."""
         n = len(self.variables)
-        unknown = [vr for vr in vrs if not 0 <= vr < n]
+        unknown = [vr & 0xFFFFFFFF for vr in vrs if not 0 <= vr < n]   # pythonfmu passes them as C ints
         if unknown:
             return f"value references {unknown} are unknown: this FMU has 0 to {n - 1}"
         wrong = [f"{vr} ({self.variables[vr].name}, {self.kind_of[vr].capitalize()})"

@@ -1,0 +1,90 @@
+"""Memory per load: what ``fmpy.simulate_fmu`` keeps of each run (docs/fmus.md, "Memory per load").
+
+``simulate_fmu`` extracts the FMU to a fresh folder on every call, loads its binary from
+there, frees it and removes the folder. Before the loader unloaded pythonfmu's binary
+with itself (fmu_src/native/pythonfmu_loader.c, step 4) and kept pythonfmu from executing
+the slave's file again on every instantiation, each call kept that folder's two binaries
+mapped and a new copy of the slave's classes: about 354 kB per call (VehiclePlant), where
+a plain pythonfmu FMU keeps about 7-13 kB (the classes it re-creates). Here each FMU runs
+100 short ``simulate_fmu`` calls in a child process, and its resident memory
+(/proc/self/statm; not ru_maxrss, a high-water mark inherited across fork and exec) must
+grow per call by at most twice what a plain pythonfmu FMU's does, measured the same way
+in the same test: the issue's target.
+
+Measured from call 20 to call 100 (the first calls import and warm caches), with
+transparent huge pages off for the child (prctl) and ``PYTHONMALLOC=malloc``: otherwise a
+2 MiB huge page or a 1 MiB Python arena appears in one step now and then, a few MB over
+80 calls that the allocator would reuse later, as large as the growth being measured.
+"""
+import json
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+FMUS = ("VehiclePlant", "Road", "HinfController")
+CALLS, WARM = 100, 20
+
+CHILD = r"""
+import ctypes, gc, json, os, sys
+import fmpy
+if ctypes.CDLL(None).prctl(41, 1, 0, 0, 0) != 0:       # PR_SET_THP_DISABLE
+    raise SystemExit("prctl(PR_SET_THP_DISABLE) failed")
+path, calls, warm = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+start = json.loads(sys.argv[4])
+def resident():
+    gc.collect()
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+for call in range(calls):
+    if call == warm:
+        before = resident()
+    fmpy.simulate_fmu(path, stop_time=0.01, output_interval=1e-3, start_values=start)
+print(json.dumps((resident() - before) / (calls - warm)))
+"""
+
+TRIVIAL = '''
+from pythonfmu import Fmi2Causality, Fmi2Slave, Real
+
+
+class Trivial(Fmi2Slave):
+    """A plain pythonfmu FMU: one output, the time."""
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.t = 0.0
+        self.register_variable(Real("t", causality=Fmi2Causality.output))
+
+    def do_step(self, current_time, step_size):
+        self.t = current_time + step_size
+        return True
+'''
+
+
+def growth_per_call(path, start=None) -> float:
+    """Bytes of resident memory one ``simulate_fmu`` call of ``path`` keeps, in a child."""
+    done = subprocess.run([sys.executable, "-c", CHILD, str(path), str(CALLS), str(WARM), json.dumps(start or {})],
+                          env={"PATH": "/usr/bin:/bin", "PYTHONMALLOC": "malloc"}, capture_output=True, text=True,
+                          timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory) -> float:
+    """A plain pythonfmu FMU's growth per call (pythonfmu's own binary, no loader)."""
+    folder = tmp_path_factory.mktemp("plain")
+    (folder / "Trivial.py").write_text(textwrap.dedent(TRIVIAL))
+    subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", "Trivial.py", "-d", "."], cwd=folder,
+                   check=True, capture_output=True)
+    return growth_per_call(folder / "Trivial.fmu")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", FMUS)
+def test_a_load_from_a_fresh_folder_costs_at_most_twice_a_plain_pythonfmu_fmu(fmu_dir, plain, name):
+    start = {"design": "hinf_susp"} if name == "HinfController" else {}
+    grown = growth_per_call(fmu_dir / f"{name}.fmu", start)
+    assert plain > 0            # pythonfmu keeps a copy of the slave's classes per instantiation
+    assert grown <= 2 * plain, f"{name}: {grown / 1024:.1f} kB per call, plain pythonfmu {plain / 1024:.1f} kB"
