@@ -7,7 +7,8 @@ trust; before it did, each case below crashed the host or passed unnoticed:
 
 - message text as the host's printf format: a String value with '%' in an error message
   (Road's ``road_class`` = ``x%d%d%d%d%s``) printed stack words or ended in SIGSEGV, in
-  the C host, in ``fmpy.simulate_fmu(debug_logging=True)`` and in ``FMU2Slave(loggingOn=True)``;
+  the C host, in ``fmpy.simulate_fmu(debug_logging=True)``, in ``FMU2Slave(loggingOn=True)``
+  and in ``harness run --set ctl.design=hinf_%s``;
 - resource locations: fmpy's percent-encoded URI of a folder with ``é`` or ``#`` (exit
   139), ``file://localhost/``, ``http://``, another host, a missing folder, a folder without
   slavemodule.txt, a bad slavemodule.txt, a NULL location (segfault or abort);
@@ -282,3 +283,17 @@ def test_a_failing_import_is_logged_with_logging_off(fmu_dir, tmp_path):
     assert lines[-1] == "refused", lines
     fatal = done.stdout[done.stdout.index("[FATAL]"):]          # a message of two lines
     assert "planted scipy, 100% broken" in fatal, lines
+
+
+def test_a_percent_in_a_design_through_the_harness(fmu_dir, tmp_path):
+    """`harness run --set ctl.design=hinf_%s` of a system of the controller alone: one
+    named error (exit 1), where it ended in SIGSEGV."""
+    shutil.copy(fmu_dir / "HinfController.fmu", tmp_path)
+    (tmp_path / "ctl.toml").write_text('description = "the controller alone"\nscheme = "jacobi"\nstep = 1e-3\n'
+                                       'connections = []\n\n[[components]]\nname = "ctl"\n'
+                                       'fmu = "HinfController.fmu"\n')
+    done = subprocess.run([sys.executable, "-m", "harness", "run", "--system", str(tmp_path / "ctl.toml"),
+                           "--fmus", str(tmp_path), "--set", "ctl.design=hinf_%s", "--duration", "1.5",
+                           "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1, (done.returncode, done.stderr[-3000:])
+    assert "design = 'hinf_%s' is not allowed" in done.stderr, done.stderr[-3000:]
