@@ -167,16 +167,26 @@ def python_info(stderr: str) -> dict:
                 if line.startswith("# python: "))
 
 
-def test_every_fmu_ships_the_loader(fmu_dir):
+READELF = shutil.which("readelf")
+
+
+def test_every_fmu_ships_the_loader(fmu_dir, tmp_path):
     """binaries/linux64/<MODEL>.so is the loader, pythonfmu's binary is next to it."""
     for name in FMUS:
         with zipfile.ZipFile(fmu_dir / f"{name}.fmu") as z:
             names = set(z.namelist())
             loader = z.read(f"binaries/linux64/{name}.so")
         assert f"binaries/linux64/{name}.pythonfmu.so" in names, sorted(n for n in names if "binaries" in n)
-        # The loader needs no libpython, and pythonfmu's symbols are not in it.
+        # The loader needs no libpython: it looks the Python C API up at run time (dlsym),
+        # and has no undefined Py* symbol of its own.
         assert b"finalizePythonInterpreter" in loader and b"libpython" in loader
-        assert b"_Py_NoneStruct" not in loader and b"PyGILState_Ensure" not in loader
+        assert b"_Py_NoneStruct" not in loader
+        if READELF:
+            (tmp_path / name).write_bytes(loader)
+            symbols = subprocess.run([READELF, "--dyn-syms", "-W", str(tmp_path / name)], capture_output=True,
+                                     text=True, check=True).stdout
+            undefined = [line.split()[-1] for line in symbols.splitlines() if " UND " in line]
+            assert undefined and not [u for u in undefined if u.startswith(("Py", "_Py"))], undefined
 
 
 #: A numpy.py that leaves a mark when it is executed, planted on the host's PYTHONPATH.

@@ -1,15 +1,16 @@
-"""Memory per load: what ``fmpy.simulate_fmu`` keeps of each run (docs/fmus.md, "Memory per load").
+"""Memory per load: what ``fmpy.simulate_fmu`` keeps of each run (docs/interoperability.md,
+"Instances and memory").
 
 ``simulate_fmu`` extracts the FMU to a fresh folder on every call, loads its binary from
 there, frees it and removes the folder. Before the loader unloaded pythonfmu's binary
 with itself (fmu_src/native/pythonfmu_loader.c, step 4) and kept pythonfmu from executing
 the slave's file again on every instantiation, each call kept that folder's two binaries
-mapped and a new copy of the slave's classes: about 354 kB per call (VehiclePlant), where
-a plain pythonfmu FMU keeps about 7-13 kB (the classes it re-creates). Here each FMU runs
-100 short ``simulate_fmu`` calls in a child process, and its resident memory
-(/proc/self/statm; not ru_maxrss, a high-water mark inherited across fork and exec) must
-grow per call by at most twice what a plain pythonfmu FMU's does, measured the same way
-in the same test: the issue's target.
+mapped and a new copy of the slave's classes, and one more sys.path entry: about 354 kB
+per call (VehiclePlant), where a plain pythonfmu FMU keeps about 7-13 kB (the classes it
+re-creates). Here each FMU runs 100 short ``simulate_fmu`` calls in a child process, and
+its resident memory (/proc/self/statm; not ru_maxrss, a high-water mark inherited across
+fork and exec) must grow per call by at most twice what a plain pythonfmu FMU's does,
+measured the same way in the same test (the issue's target), and sys.path not at all.
 
 Measured from call 20 to call 100 (the first calls import and warm caches), with
 transparent huge pages off for the child (prctl) and ``PYTHONMALLOC=malloc``: otherwise a
@@ -39,9 +40,9 @@ def resident():
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 for call in range(calls):
     if call == warm:
-        before = resident()
+        before, entries = resident(), len(sys.path)
     fmpy.simulate_fmu(path, stop_time=0.01, output_interval=1e-3, start_values=start)
-print(json.dumps((resident() - before) / (calls - warm)))
+print(json.dumps([(resident() - before) / (calls - warm), len(sys.path) - entries]))
 """
 
 TRIVIAL = '''
@@ -62,13 +63,15 @@ class Trivial(Fmi2Slave):
 '''
 
 
-def growth_per_call(path, start=None) -> float:
-    """Bytes of resident memory one ``simulate_fmu`` call of ``path`` keeps, in a child."""
+def growth_per_call(path, start=None) -> tuple[float, int]:
+    """Bytes of resident memory one ``simulate_fmu`` call of ``path`` keeps, in a child, and
+    the growth of sys.path over the measured calls."""
     done = subprocess.run([sys.executable, "-c", CHILD, str(path), str(CALLS), str(WARM), json.dumps(start or {})],
                           env={"PATH": "/usr/bin:/bin", "PYTHONMALLOC": "malloc"}, capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout.splitlines()[-1])
+    grown, entries = json.loads(done.stdout.splitlines()[-1])
+    return grown, entries
 
 
 @pytest.fixture(scope="module")
@@ -78,13 +81,16 @@ def plain(tmp_path_factory) -> float:
     (folder / "Trivial.py").write_text(textwrap.dedent(TRIVIAL))
     subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", "Trivial.py", "-d", "."], cwd=folder,
                    check=True, capture_output=True)
-    return growth_per_call(folder / "Trivial.fmu")
+    return growth_per_call(folder / "Trivial.fmu")[0]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", FMUS)
 def test_a_load_from_a_fresh_folder_costs_at_most_twice_a_plain_pythonfmu_fmu(fmu_dir, plain, name):
     start = {"design": "hinf_susp"} if name == "HinfController" else {}
-    grown = growth_per_call(fmu_dir / f"{name}.fmu", start)
+    grown, entries = growth_per_call(fmu_dir / f"{name}.fmu", start)
     assert plain > 0            # pythonfmu keeps a copy of the slave's classes per instantiation
     assert grown <= 2 * plain, f"{name}: {grown / 1024:.1f} kB per call, plain pythonfmu {plain / 1024:.1f} kB"
+    # pythonfmu adds the (deleted) extraction folder to sys.path at every instantiation;
+    # the loader takes its folders out again when it is unloaded.
+    assert entries == 0, f"sys.path grew by {entries} in {CALLS - WARM} calls"

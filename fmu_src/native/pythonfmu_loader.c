@@ -28,7 +28,8 @@
  *   3. dlopen()s pythonfmu's binary (RTLD_NOW | RTLD_LOCAL) and resolves its functions;
  *   4. registers an exit handler (atexit: it runs at the exit, or when the host dlclose()s
  *      this library) that calls pythonfmu's finalizePythonInterpreter() and, if no instance
- *      is alive, dlclose()s pythonfmu's binary. pythonfmu keeps its interpreter state in a
+ *      is alive, takes the resources folders pythonfmu put into sys.path out again and
+ *      dlclose()s pythonfmu's binary. pythonfmu keeps its interpreter state in a
  *      static std::shared_ptr<PyState>, whose destructor the C++ runtime registers
  *      (__cxa_atexit) when the binary is loaded in step 3; at the exit its ELF destructor
  *      onLibraryUnload() calls finalizePythonInterpreter() again after that destructor ran,
@@ -37,7 +38,7 @@
  *      registration, so this one, registered after step 3, empties the shared_ptr while it
  *      is alive. Unloading pythonfmu's binary with this library matters to hosts that
  *      extract an FMU to a fresh folder for every run (fmpy.simulate_fmu): each folder's
- *      copy would otherwise stay mapped, about 300 kB per run.
+ *      copy would otherwise stay mapped, about 300 kB per run, and each folder in sys.path.
  * If a step fails, fmi2Instantiate logs what was missing through the host's logger
  * (fmi2Fatal: dlerror's or Python's text, the paths baked in at build time) and returns NULL.
  *
@@ -353,10 +354,61 @@ static void stop_python(void) {
     pthread_join(python.thread, NULL);
 }
 
+/* The resources folders pythonfmu put at the front of sys.path (on every fmi2Instantiate;
+ * it never takes one out): a host that extracts the FMU to a fresh folder for every run
+ * (fmpy.simulate_fmu) would leave one entry per run, each a folder that is gone. */
+static struct {
+    pthread_mutex_t lock;
+    size_t n;
+    char folder[4][PATH_MAX];
+} given = {.lock = PTHREAD_MUTEX_INITIALIZER};
+
+static void remember_folder(const char *folder) {
+    size_t i;
+    pthread_mutex_lock(&given.lock);
+    for (i = 0; i < given.n && strcmp(given.folder[i], folder) != 0; i++) continue;
+    if (i == given.n && given.n < sizeof given.folder / sizeof given.folder[0])
+        snprintf(given.folder[given.n++], PATH_MAX, "%s", folder);
+    pthread_mutex_unlock(&given.lock);
+}
+
+/* Those folders out of sys.path again, when this library is unloaded with no instance
+ * alive and Python still runs (not after a Python host finalized its interpreter). */
+static void forget_folders(void) {
+    int (*is_initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    int (*ensure)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Ensure");
+    void (*release)(int) = (void (*)(int))dlsym(RTLD_DEFAULT, "PyGILState_Release");
+    PyObject *(*sys_object)(const char *) = (PyObject * (*)(const char *))dlsym(RTLD_DEFAULT, "PySys_GetObject");
+    const char *(*utf8)(PyObject *) = (const char *(*)(PyObject *))dlsym(RTLD_DEFAULT, "PyUnicode_AsUTF8");
+    int (*delete)(PyObject *, Py_ssize_t) = (int (*)(PyObject *, Py_ssize_t))dlsym(RTLD_DEFAULT, "PySequence_DelItem");
+    void (*clear)(void) = (void (*)(void))dlsym(RTLD_DEFAULT, "PyErr_Clear");
+    PyObject *path;
+    Py_ssize_t i;
+    size_t k;
+    int gil;
+    if (!given.n || !is_initialized || !ensure || !release || !sys_object || !utf8 || !delete || !clear ||
+        !is_initialized())
+        return;
+    gil = ensure();
+    path = sys_object("path");                               /* borrowed */
+    for (i = path && PyList_Check(path) ? PyList_GET_SIZE(path) : 0; i-- > 0;) {
+        PyObject *item = PyList_GET_ITEM(path, i);
+        const char *text = PyUnicode_Check(item) ? utf8(item) : NULL;
+        for (k = 0; text && k < given.n; k++)
+            if (!strcmp(text, given.folder[k])) {
+                delete(path, i);
+                break;
+            }
+    }
+    clear();
+    release(gil);
+}
+
 static void at_exit(void) {
     exited = 1;
     real.finalizePythonInterpreter();
     /* At a dlclose with instances alive (a host error) pythonfmu's objects stay. */
+    if (__atomic_load_n(&live, __ATOMIC_SEQ_CST) == 0) forget_folders();
     if (!python.owned && __atomic_load_n(&live, __ATOMIC_SEQ_CST) == 0) dlclose(library);
     if (python.owned) stop_python();
 }
@@ -675,6 +727,7 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
     instance->callbacks.logger = forward_log;
     instance->callbacks.componentEnvironment = instance;
     snprintf(location, sizeof location, "file://%s", folder);
+    remember_folder(folder);
     /* Logging on while pythonfmu instantiates: its only message is why it failed. */
     instance->real = real.Instantiate(instanceName, fmuType, fmuGUID, location, &instance->callbacks, visible,
                                       fmi2True);
