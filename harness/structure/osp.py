@@ -29,7 +29,7 @@ def osp_text(system: System, parameters: dict, fmu_dir, *, start: float, stop: f
     source is its FMU's file name (the FMUs lie next to the file)."""
     from lxml.etree import Element, SubElement
 
-    interfaces = read_interfaces(system, fmu_dir)
+    interfaces = read_interfaces(system, fmu_dir, "the source of a simulator next to the OSP file")
     root = Element(_q("OspSystemStructure"), nsmap={None: OSP_NS}, version="0.1")
     for tag, value in (("StartTime", start), ("EndTime", stop), ("BaseStepSize", system.step)):
         SubElement(root, _q(tag)).text = format_value(value, "Real")
@@ -130,8 +130,10 @@ def _osp_simulators(path: Path, root, step: float | None, wiring: Wiring) -> dic
         if problem:
             raise file_error(path, at + "/@source", f"{source!r} {problem}",
                              FMU_PATH_ALLOWED + ", relative to the file's directory")
-        if el.get("stepSize") is not None and step is not None and float(el.get("stepSize")) != step:
-            raise file_error(path, at + "/@stepSize", f"{el.get('stepSize')!r} is not supported",
+        own_step = el.get("stepSize")
+        if own_step is not None and step is not None and parse_number(path, at + "/@stepSize", own_step,
+                                                                      positive=True) != step:
+            raise file_error(path, at + "/@stepSize", f"{own_step!r} is not supported",
                              f"the BaseStepSize {step!r} (one step for all)")
         wiring.add_component(Component(name, source))
         values = {}
