@@ -14,17 +14,13 @@
    was seen once in 12 runs (Road, reset cycles: 1012 KiB; otherwise 4-8 KiB) -- so two
    arenas.
 
-   pythonfmu 0.7.0 leaks (docs/interoperability.md): every fmi2Instantiate re-executes
-   the slave script (its findClass) and leaks the list of the new class's __mro__, so the
-   class, its functions and code objects stay alive; it also inserts the resources
-   directory into sys.path again. (The leak must not be "fixed" in the slave scripts:
-   findClass also releases a reference to the module dict it does not own, and only the
-   leaked functions' references to that dict keep it alive.) Measured over
-   cycles 21-200: 180 classes, +180 sys.path entries, RSS +2.8 MiB for VehiclePlant (15.5
-   KiB per cycle) and +2.7 to +6.7 MiB for Road. The instantiate/free test is therefore an
-   expected failure (xfail) that checks the leak is exactly one class per instance; the
-   work-around -- one instance per FMU and process, fmi2Reset between runs -- is held to
-   the 2 MiB bound (and must reproduce the first run bit for bit).
+   pythonfmu 0.7.0 alone leaks here (docs/interoperability.md): every fmi2Instantiate
+   re-executes the slave script (its findClass) and keeps the new class alive, and
+   inserts the resources directory into sys.path again (measured before the loader took
+   this over: 180 classes, +180 sys.path entries, +2.8 MiB over cycles 21-200 for
+   VehiclePlant). The project's loader hands findClass the module's existing slave class
+   instead and takes its folders out of sys.path (fmu_src/native/pythonfmu_loader.c), so
+   both cycles, instantiate/free and fmi2Reset, are held to the same bound.
 """
 import json
 import math
@@ -203,13 +199,7 @@ def cycles(fmu_dir):
 def test_instantiate_free_cycles_neither_crash_nor_grow(cycles, name):
     r = cycles(name, "instantiate")           # asserts the child did not crash
     assert r["same_results"], "a fresh instance did not reproduce the first one's step"
-    if r["leaked_classes"]:
-        # pythonfmu 0.7.0's leak, measured precisely: one slave class per fmi2Instantiate.
-        assert r["leaked_classes"] == CYCLES - WARM_UP, r
-        pytest.xfail(f"pythonfmu 0.7.0 leaks the re-executed slave class of every instance: "
-                     f"{r['leaked_classes']} classes and {r['growth_kib']} KiB of RSS over "
-                     f"{CYCLES - WARM_UP} cycles ({r['growth_kib'] / (CYCLES - WARM_UP):.1f} KiB "
-                     f"each), sys.path +{r['sys_path_growth']}; work-around: fmi2Reset")
+    assert r["leaked_classes"] == 0 and r["sys_path_growth"] == 0, r
     assert r["growth_kib"] <= RSS_BOUND_KIB, r
 
 
