@@ -144,19 +144,22 @@ def _controller_designs(dest: Path, cache: Path, synthesize: bool = False) -> Pa
 def update_designs(cache: Path = DEFAULT_CACHE) -> dict[str, str]:
     """Synthesise the H-infinity designs with this code, reduce those of
     `semiactive.reduction.REDUCED` (at their shipped orders), and ship them: `DESIGNS_DIR`/*.npz
+    (a file that holds the same design, `semiactive.equivalence.same_design`, is kept as it is)
     and ``designs.json`` (each design's `semiactive.reduction.matrix_design_key`: the synthesis
     key of a full design; for a reduced one its full design's key, the reduction code and the
     order); returns the keys. Needs the [synthesis] extra."""
     if str(SOURCES) not in sys.path:
         sys.path.insert(0, str(SOURCES))
-    from semiactive import reduction
+    from semiactive import equivalence, reduction
     from semiactive.controller import DiscreteController
     from semiactive.domain import MATRIX_DESIGNS
 
     keys = {}
     for design in MATRIX_DESIGNS:
         fresh, path = reduction.matrix_design(design, cache), DESIGNS_DIR / f"{design}.npz"
-        if not (path.is_file() and DiscreteController.load(path).same_as(fresh)):   # no churn in git
+        # No churn in git: the shipped file stays if it is the same design in another state
+        # basis (another BLAS or processor flips states' signs; semiactive.equivalence).
+        if not (path.is_file() and equivalence.same_design(DiscreteController.load(path), fresh)):
             fresh.save(path)
         keys[design] = reduction.matrix_design_key(design)
     (DESIGNS_DIR / "designs.json").write_text(json.dumps(keys, indent=1, sort_keys=True) + "\n")

@@ -10,7 +10,7 @@ from harness.studies.ablation import DESIGNS, VARIANTS, Ablation
 from harness.studies.store import run_key
 
 pytest.importorskip("slycot")
-from semiactive import synthesis  # noqa: E402
+from semiactive import equivalence, synthesis  # noqa: E402
 from semiactive.controller import DiscreteController  # noqa: E402
 
 DESIGNS_DIR = Path(__file__).resolve().parents[1] / "fmu_src" / "designs"
@@ -22,11 +22,14 @@ def client():
         yield c
 
 
+@pytest.mark.slow          # two syntheses
 def test_the_default_arguments_give_the_shipped_controller_and_a_variant_another():
+    # The same design, in whatever state basis this machine's LAPACK gives (semiactive.equivalence).
     shipped = DiscreteController.load(DESIGNS_DIR / "hinf_nosusp.npz")
-    assert synthesis.synthesize("hinf_nosusp", shapes=synthesis.SHAPES, force_lag=True, plant={}).same_as(shipped)
+    default = synthesis.synthesize("hinf_nosusp", shapes=synthesis.SHAPES, force_lag=True, plant={})
+    assert equivalence.same_design(default, shipped), equivalence.differences(default, shipped)
     no_lag = synthesis.synthesize("hinf_nosusp", force_lag=False)
-    assert not no_lag.same_as(shipped)
+    assert not equivalence.same_design(no_lag, shipped)
     assert no_lag.order == shipped.order - 4          # the four lag states are gone
 
 
@@ -84,10 +87,12 @@ def test_ablation_quick_pairs_the_designs_per_realisation(tmp_path, fmu_dir, cli
             assert r["vertical"][d]["mean"] == pytest.approx(
                 np.mean(study.values(runs, v, d, k, "coordinate", "az_wk_rms") / passive), rel=1e-12)
     synth = doc["results"]["variants"]
-    assert synth["baseline"]["synthesis"]["hinf_susp"]["gamma"] == \
-        DiscreteController.load(DESIGNS_DIR / "hinf_susp.npz").gamma
-    assert synth["w5_single_sym"]["synthesis"]["hinf_nosusp"]["gamma"] != synth["baseline"]["synthesis"][
-        "hinf_nosusp"]["gamma"]
+    # The worker's synthesis is the shipped design's, gamma to the rounding of another BLAS
+    # (equivalence.GAMMA_RTOL; the variant's gamma differs by far more).
+    assert synth["baseline"]["synthesis"]["hinf_susp"]["gamma"] == pytest.approx(
+        DiscreteController.load(DESIGNS_DIR / "hinf_susp.npz").gamma, rel=equivalence.GAMMA_RTOL, abs=0)
+    assert synth["w5_single_sym"]["synthesis"]["hinf_nosusp"]["gamma"] != pytest.approx(
+        synth["baseline"]["synthesis"]["hinf_nosusp"]["gamma"], rel=equivalence.GAMMA_RTOL)
     assert synth["w5_single_sym"]["change"]["n"] == 3
     assert (tmp_path / "ablation.png").stat().st_size > 0
     assert set(study.variants) <= set(VARIANTS)

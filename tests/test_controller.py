@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from semiactive import controller as controller_module, reduction, synthesis
+from semiactive import controller as controller_module, equivalence, reduction, synthesis
 from semiactive.closed_loop import simulate
 from semiactive.controller import (DiscreteController, HinfRuntime, PassiveController,
                                    linear_bilinear)
@@ -217,9 +217,10 @@ def test_claim_lateral_on_antiphase_road(claim_table, seed):
 @pytest.mark.parametrize("design", DESIGNS)
 def test_the_shipped_designs_are_this_codes_synthesis(controllers, design):
     """fmu_src/designs (what a default install's FMUs carry, build_fmu.py) holds the designs
-    this code synthesises: made for its synthesis key, and the same matrices and levels.
-    Exactly the same doubles on the machine that made them; to 1e-9 relative here, as
-    another BLAS may round the Riccati solutions differently in the last digits."""
+    this code synthesises: made for its synthesis key, and the same controllers. Compared by
+    what does not depend on the state basis (`semiactive.equivalence`: gamma and the transfer
+    functions, to its RTOL), never entry by entry: another BLAS kernel, thread count or
+    processor returns the same controller with states of the opposite sign."""
     import json
     from pathlib import Path
 
@@ -228,25 +229,15 @@ def test_the_shipped_designs_are_this_codes_synthesis(controllers, design):
     assert keys[design] == synthesis.design_key(synthesis.design_inputs(design)), \
         "the shipped design is stale: python build_fmu.py --update-designs"
     shipped, fresh = DiscreteController.load(designs / f"{design}.npz"), controllers[design]
-    assert shipped.gamma == pytest.approx(fresh.gamma, rel=1e-9)
-    for name in ("A", "B", "C", "D"):
-        np.testing.assert_allclose(getattr(shipped, name), getattr(fresh, name), rtol=1e-9, atol=1e-12)
-
-
-def _frequency_response(c: DiscreteController, f_hz) -> np.ndarray:
-    """The discrete controller's response (len(f_hz), 4, 4) on the unit circle."""
-    z = np.exp(2j * np.pi * np.asarray(f_hz) * c.dt)
-    X = np.linalg.solve(z[:, None, None] * np.eye(c.order) - c.A, np.broadcast_to(c.B, (z.size, *c.B.shape)))
-    return c.C @ X + c.D
+    assert equivalence.same_design(shipped, fresh), equivalence.differences(shipped, fresh)
 
 
 @pytest.mark.parametrize("name", tuple(reduction.REDUCED))
 def test_the_shipped_reduced_designs_are_this_codes_reduction(controllers, name):
     """A reduced design in fmu_src/designs is keyed by its full design's synthesis key, the
     reduction code and its order (`reduction.reduced_key`), and is the reduction of this
-    code's synthesis. Compared as transfer functions, 0.01-500 Hz: a balanced basis is
-    defined up to the signs of its states, which another BLAS may flip; 1e-9 of the peak
-    gain, as for the full designs."""
+    code's synthesis: the same design in any state basis (a balanced basis is defined up to
+    the signs of its states, which another BLAS may flip), as for the full designs."""
     import json
     from pathlib import Path
 
@@ -259,9 +250,7 @@ def test_the_shipped_reduced_designs_are_this_codes_reduction(controllers, name)
     shipped = DiscreteController.load(designs / f"{name}.npz")
     fresh = reduction.reduced_design(name, controllers[reduction.REDUCED[name].full])
     assert shipped.order == fresh.order == reduction.REDUCED[name].order
-    f = np.geomspace(0.01, 500.0, 300)
-    H = _frequency_response(fresh, f)
-    np.testing.assert_allclose(_frequency_response(shipped, f), H, rtol=0, atol=1e-9 * np.abs(H).max())
+    assert equivalence.same_design(shipped, fresh), equivalence.differences(shipped, fresh)
 
 
 def test_a_reduced_key_changes_with_its_full_design_and_order(monkeypatch):

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semiactive import reduction, synthesis
+from semiactive import equivalence, reduction, synthesis
 from semiactive.closed_loop import simulate
 from semiactive.controller import V_EPS, DiscreteController, HinfRuntime
 from semiactive.domain import FADE_IN, MATRIX_DESIGNS, STEP
@@ -137,10 +137,10 @@ def test_shipped_reduced_designs_are_matrix_designs_of_their_order(name):
     assert name in MATRIX_DESIGNS and spec.full in MATRIX_DESIGNS
     assert c.design == name and c.order == spec.order < _shipped(spec.full).order
     assert c.dt == STEP and c.discretisation == "tustin"
-    # The reduction of the shipped full design, bit for bit on the machine that shipped it;
-    # 1e-9 of the peak gain elsewhere (another BLAS rounds the balancing differently).
+    # The reduction of the shipped full design: the same design in any state basis (another
+    # BLAS rounds the balancing differently and may flip the signs of balanced states).
     fresh = reduction.reduced_design(name, _shipped(spec.full))
-    np.testing.assert_allclose(_discrete(c), _discrete(fresh), rtol=0, atol=1e-9 * np.abs(_discrete(fresh)).max())
+    assert equivalence.same_design(c, fresh), equivalence.differences(c, fresh)
 
 
 @pytest.mark.parametrize("name", REDUCED)
@@ -178,6 +178,7 @@ def test_shipped_reduced_designs_keep_the_comfort_within_one_percent(name, phase
     assert abs(np.mean(ratios) - 1) <= 0.01, ratios
 
 
+@pytest.mark.slow          # a study: closed-loop runs of every order
 def test_the_quick_study_tabulates_every_order_and_chooses_the_first_of_the_rest(tmp_path):
     from harness.studies.reduction import Reduction
     from harness.studies.study import run_study
