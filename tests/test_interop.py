@@ -39,6 +39,12 @@ N = round(DURATION / STEP)
 #: simulate_ssp), relative to the largest signal of the same unit; measured: 2e-13
 #: (libcosim) and 6e-11 (simulate_ssp) after 2 s.
 RTOL = 1e-9
+#: Tolerance of a tool that passes the harness's times (fmpy's container) but runs in the
+#: child, with OPENBLAS_NUM_THREADS=1 where this process has the default: OpenBLAS may split
+#: a product across threads and sum it in another order, so the last bits differ and the
+#: loop carries them on; measured: 1.6e-14 (c_cmd4, 1 vs 2 threads) after 2 s. Bit for bit is asked
+#: only of the same code in the same process (tests/test_harness.py).
+RTOL_PROCESS = 1e-12
 
 
 # The child process: one tool, one run ----------------------------------------------
@@ -351,6 +357,7 @@ def test_files_hold_the_system_and_the_scenario(files, kind):
         assert getattr(back, key) == getattr(scenario, key), key
 
 
+@pytest.mark.slow
 def test_the_harness_runs_from_either_file(fmu_dir, files, tmp_path):
     toml = runner.run(_scenario(), fmu_dir)
     for path in files.values():
@@ -669,7 +676,7 @@ def test_fmpy_simulate_ssp(files, jacobi, units, outputs, tmp_path):
     assert raw["plant.c_1"][0] != jacobi["plant.c_1"][1]
 
 
-def test_fmpy_container_fmu(fmu_dir, files, jacobi, outputs, tmp_path):
+def test_fmpy_container_fmu(fmu_dir, files, jacobi, units, outputs, tmp_path):
     st = structure.read(files["osp"])
     path = structure.write_container_fmu(tmp_path / structure.CONTAINER_FILE, st.system, st.parameters,
                                           fmu_dir, stop=DURATION)
@@ -678,10 +685,11 @@ def test_fmpy_container_fmu(fmu_dir, files, jacobi, outputs, tmp_path):
     values, trace = run_tool(tmp_path, "container", path)
     assert_all_outputs(values, outputs)
     # The container passes fmpy's t_k = k * fl(0.001) and its own fixed step fl(0.001):
-    # the same doubles as the harness, so the results are the same bit for bit.
+    # the same times as the harness, exactly, and the same code on the same inputs, but in
+    # another process with another BLAS thread count (run_tool), so to RTOL_PROCESS.
     _times(trace, K * STEP, np.full(N, STEP))
-    for name, x in values.items():
-        np.testing.assert_array_equal(x, jacobi[name][1:], err_msg=name)
+    diff = differences(values, jacobi, units)
+    assert max(diff.values()) <= RTOL_PROCESS, sorted(diff.items(), key=lambda x: -x[1])[:5]
 
 
 # Each scenario's parameter set in the tools -------------------------------------------

@@ -1,5 +1,7 @@
 """Tests of the ISO 2631-1 frequency weightings Wk and Wd."""
 
+import platform
+
 import numpy as np
 import pytest
 
@@ -99,10 +101,18 @@ def test_bad_names_and_arguments():
 def test_the_metrics_filter_is_scipys_to_the_last_bit(name, dt):
     """`bilinear` and `sosfilt` repeat scipy.signal's arithmetic operation for operation
     (so that a metric does not import scipy.signal): the same doubles, not merely close
-    ones -- compared with the installed scipy (1.17), exactly."""
+    ones -- compared with the installed scipy (1.17), exactly where its compiled loop rounds
+    every operation as Python does."""
     from scipy import signal
     sections = iso2631._sections(name, True)
     ours = [iso2631.bilinear(n, d, 1.0 / dt) for n, d in sections]
     assert ours == [np.concatenate(signal.bilinear(n, d, fs=1.0 / dt)).tolist() for n, d in sections]
     x = np.random.default_rng(7).normal(size=5000)
-    assert np.array_equal(iso2631.sosfilt(ours, x.tolist()), signal.sosfilt(np.array(ours), x))
+    y, expected = np.array(iso2631.sosfilt(ours, x.tolist())), signal.sosfilt(np.array(ours), x)
+    if platform.machine().lower() in ("x86_64", "amd64"):
+        # scipy's compiled loop rounds every operation: x86-64's baseline has no fused multiply-add.
+        assert np.array_equal(y, expected)
+    else:
+        # Where the compiler may fuse scipy's multiply-adds (aarch64), they round once: ulps,
+        # which the slowest pole (|z| ~ 1 - 1e-3 at 0.5 ms) carries on about a thousandfold.
+        np.testing.assert_allclose(y, expected, rtol=0, atol=1e-11 * np.abs(expected).max())
