@@ -1,20 +1,25 @@
 # The two commands of the README: `make demo` and `make test`. Both create their own
-# virtual environment (.venv) with Python 3.11+ and pip, and install the project into it.
+# virtual environment (.venv) with Python 3.11+ and pip, and install the project into it,
+# at the versions of constraints.txt: the dependency set the suite was run with
+# (docs/testing.md). `make test-fast` is the inner loop's subset; `make test-latest` runs
+# the suite against the newest releases, in a venv of its own, to report what they change.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+CONSTRAINTS := constraints.txt
+LATEST_VENV ?= .venv-latest
 FMU_DIR ?= build/fmus
 RESULTS ?= results
 
-.PHONY: install fmus test demo bench clean
+.PHONY: install fmus test test-fast test-latest demo bench clean
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) --upgrade pip
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[test]'
 	touch $@
 
 fmus: $(STAMP)
@@ -24,6 +29,22 @@ fmus: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
+# Everything not marked slow (pyproject.toml, [tool.pytest.ini_options] markers).
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -m "not slow"
+
+# A fresh venv at the newest releases (no constraints), the whole suite; prints which
+# versions differ from constraints.txt, and exits with pytest's status.
+test-latest:
+	rm -rf $(LATEST_VENV)
+	$(PYTHON) -m venv $(LATEST_VENV)
+	$(LATEST_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(LATEST_VENV)/bin/python -m pip install --quiet -e '.[test]'
+	@$(LATEST_VENV)/bin/python -m pip freeze --all --exclude-editable | LC_ALL=C sort > $(LATEST_VENV)/freeze.txt
+	@echo "newest releases that differ from $(CONSTRAINTS):"
+	@grep -v '^#' $(CONSTRAINTS) | LC_ALL=C sort | LC_ALL=C comm -13 - $(LATEST_VENV)/freeze.txt | sed 's/^/  /'
+	$(LATEST_VENV)/bin/python -m pytest -p no:cacheprovider
+
 demo: fmus
 	$(BIN)/python -m harness compare --fmus $(FMU_DIR) --out $(RESULTS)
 
@@ -31,4 +52,4 @@ bench: fmus
 	$(BIN)/python -m harness bench --fmus $(FMU_DIR)
 
 clean:
-	rm -rf build $(RESULTS) .pytest_cache
+	rm -rf build $(RESULTS) .pytest_cache $(LATEST_VENV)
