@@ -40,7 +40,7 @@ test-latest:
 	$(PYTHON) -m venv $(LATEST_VENV)
 	$(LATEST_VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(LATEST_VENV)/bin/python -m pip install --quiet -e '.[test]'
-	@$(LATEST_VENV)/bin/python -m pip freeze --all --exclude-editable | LC_ALL=C sort > $(LATEST_VENV)/freeze.txt
+	@$(LATEST_VENV)/bin/python -m pip freeze --exclude-editable | LC_ALL=C sort > $(LATEST_VENV)/freeze.txt
 	@echo "newest releases that differ from $(CONSTRAINTS):"
 	@grep -v '^#' $(CONSTRAINTS) | LC_ALL=C sort | LC_ALL=C comm -13 - $(LATEST_VENV)/freeze.txt | sed 's/^/  /'
 	$(LATEST_VENV)/bin/python -m pytest -p no:cacheprovider

@@ -58,6 +58,7 @@ INPUTS = {**{f"z_r{i}": (0.0, 0.01) for i in range(1, 5)},
 BARE = {"PATH": "/usr/bin:/bin"}
 
 needs_gcc = pytest.mark.skipif(GCC is None, reason="gcc is needed to build the C host")
+pytestmark = pytest.mark.slow      # child processes: the C host, fmpy's command line, valgrind (docs/testing.md)
 
 
 def bare_environment(**extra) -> dict:

@@ -14,6 +14,7 @@ from semiactive.domain import DESIGNS, LAW_DESIGNS
 DURATION = 6.0
 PNG = b"\x89PNG\r\n\x1a\n"
 VERDICT_WORDS = ("reproduced", "partly reproduced", "not reproduced", "not checkable")
+pytestmark = pytest.mark.slow      # compare runs every design on both roads (docs/testing.md)
 
 
 @pytest.fixture(scope="module")

@@ -98,6 +98,7 @@ def test_fig7_w1_and_w2_follow_the_iso_sensitivity_curves(study):
         assert np.abs(20 * np.log10(np.array(g[w])[band] / np.array(g[iso])[band])).max() < 0.5
 
 
+@pytest.mark.slow          # the frequency-response study
 def test_fig10_pade_phase_error_is_small_below_the_designs_trust_band(tmp_path):
     doc = run_study(FrequencyResponse().quick(), tmp_path, None, None, quick=True)
     delay = doc["results"]["delay"]

@@ -141,6 +141,7 @@ def test_a_write_killed_midway_leaves_a_whole_csv_and_no_stale_metrics(tmp_path,
         assert len(read_csv(out / "timeseries.csv")) == 3001 and not (out / "metrics.json").exists()
 
 
+@pytest.mark.slow          # a 30 s run of every variable in a child process
 def test_a_killed_harness_run_never_leaves_a_cut_off_csv(fmu_dir, tmp_path):
     out = tmp_path / "run"
     base = [sys.executable, "-m", "harness", "run", "--fmus", str(fmu_dir), "--out", str(out),

@@ -21,6 +21,7 @@ import sys
 import pytest
 
 FMUS = ("VehiclePlant", "Road", "HinfController")
+pytestmark = pytest.mark.slow      # every case in a child process (docs/testing.md)
 
 CHILD = r"""
 import json, math, sys

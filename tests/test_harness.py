@@ -50,6 +50,7 @@ def assert_equal_loops(scenarios, fmu_dir, signals, scheme="gauss-seidel"):
             np.testing.assert_allclose(cosim[name], ref[name], rtol=0, atol=RTOL * scale, err_msg=name)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("design", DESIGNS)
 def test_cosimulation_equals_the_monolithic_loop(fmu_dir, design):
     if not has_controller(fmu_dir):
@@ -59,6 +60,7 @@ def test_cosimulation_equals_the_monolithic_loop(fmu_dir, design):
     assert_equal_loops(both_roads(design), fmu_dir, signals)
 
 
+@pytest.mark.slow
 def test_jacobi_cosimulation_equals_the_monolithic_jacobi_loop(fmu_dir):
     # Every connection one step later than in Gauss-Seidel: an independent loop with that
     # timing gives the same doubles, and the schemes differ by more than rounding.
@@ -233,6 +235,7 @@ def test_cli_run_writes_timeseries_and_metrics(fmu_dir, tmp_path, capsys):
     assert "plant.a_y" in data.dtype.names and "az_wk_rms" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_compare_writes_the_figures_and_the_table(fmu_dir, tmp_path):
     assert main(["compare", "--out", str(tmp_path), "--duration", "1.5", "--fmus", str(fmu_dir)]) == 0
     table = json.loads((tmp_path / "metrics.json").read_text())

@@ -110,6 +110,7 @@ def test_without_record_variables_the_outputs_hold_the_metrics_and_figures_signa
 
 # -- compare -----------------------------------------------------------------------------------
 
+@pytest.mark.slow          # compare: every design on both roads
 def test_compare_sets_keys_in_every_run_and_records_the_scenarios_it_ran(fmu_dir, tmp_path):
     out = tmp_path / "cmp"
     assert main(["compare", "--duration", "2", "--set", "plant.K_f=30000", "--fmus", str(fmu_dir),

@@ -24,6 +24,8 @@ from harness.studies import (Comparison, Damping, FrequencyResponse, Kw2, add_ar
 from semiactive.domain import DESIGNS
 from semiactive.parameters import PlantParams
 
+pytestmark = pytest.mark.slow      # studies on Dask clusters and in child processes (docs/testing.md)
+
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "fmu_src"), str(ROOT)])}
 
