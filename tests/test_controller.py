@@ -219,7 +219,7 @@ def test_the_shipped_designs_are_this_codes_synthesis(controllers, design):
     """fmu_src/designs (what a default install's FMUs carry, build_fmu.py) holds the designs
     this code synthesises: made for its synthesis key, and the same controllers. Compared by
     what does not depend on the state basis (`semiactive.equivalence`: gamma and the transfer
-    functions, to its RTOL), never entry by entry: another BLAS kernel, thread count or
+    functions, to its tolerances), never entry by entry: another BLAS kernel, thread count or
     processor returns the same controller with states of the opposite sign."""
     import json
     from pathlib import Path
