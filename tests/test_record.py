@@ -126,6 +126,7 @@ def test_a_name_recorded_twice_is_refused_naming_the_file_the_key_and_the_names(
 
 # -- compare -----------------------------------------------------------------------------------
 
+@pytest.mark.slow          # compare: every design on both roads
 def test_compare_sets_keys_in_every_run_and_records_the_scenarios_it_ran(fmu_dir, tmp_path):
     out = tmp_path / "cmp"
     assert main(["compare", "--duration", "2", "--set", "plant.K_f=30000", "--fmus", str(fmu_dir),
