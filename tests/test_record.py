@@ -4,7 +4,6 @@ and a scenario file for ``compare`` and ``study``; options refused where they do
 apply; the default recording."""
 import json
 import math
-import sys
 import tempfile
 import tomllib
 from pathlib import Path
@@ -193,36 +192,28 @@ def test_a_study_refuses_to_set_a_key_it_sweeps_naming_it():
         overriding(study, study.runs(), {"plant.K_f": "stiff"})
 
 
+@pytest.mark.slow
 def test_a_study_sets_keys_in_every_run_and_records_its_inputs(tmp_path, monkeypatch):
+    """A real Dask client with its worker in this process (threads), so that the task
+    replaced here is the one the worker runs; what each run was given is read back from
+    its stored record."""
+    from distributed import Client
+
     from harness import studies
-
-    seen = []
-
-    class Done:                     # a finished future
-        status = "finished"
-
-        def __init__(self, value):
-            self.value = value
-
-        def result(self):
-            return self.value
-
-    class Serial:                   # a client that runs the tasks here, in order
-        def submit(self, fn, *args, pure=True):
-            seen.append(args[1])
-            return Done(fn(*args))
 
     def task(spec, fmu_dir, out_dir, upstream=None):
         plant = spec["scenario"]["plant"]
         return {"az_wk_rms": plant["C_f"] / plant["K_f"], "ay_wd_rms": plant["C_r"] / plant["K_f"]}
 
     monkeypatch.setitem(studies.TASKS, "cosim", task)
-    monkeypatch.setattr(sys.modules["harness.studies.execute"], "as_completed", lambda futures, **kw: list(futures))
     scenario = tmp_path / "s.toml"
     scenario.write_text("[road]\nclass = \"D\"\n")
-    doc = run_study(Damping().quick(), tmp_path / "st", Serial(), "unused", quick=True, progress=False,
-                    overrides={"road.class": "D", "plant.K_f": 30000.0}, scenario=scenario)
+    with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None) as client:
+        doc = run_study(Damping().quick(), tmp_path / "st", client, "unused", quick=True, progress=False,
+                        overrides={"road.class": "D", "plant.K_f": 30000.0}, scenario=scenario)
     assert doc["runs"]["ok"] == doc["runs"]["total"] > 0
+    seen = [json.loads(path.read_text())["spec"] for path in (tmp_path / "st" / "runs").glob("*.json")]
+    assert len(seen) == doc["runs"]["total"]
     assert all(s["scenario"]["plant"]["K_f"] == 30000.0 and s["scenario"]["road"]["class"] == "D" for s in seen)
     inputs = tomllib.loads((tmp_path / "st" / "study.toml").read_text())
     assert inputs["study"]["name"] == "damping" and inputs["study"]["quick"] is True
