@@ -14,9 +14,9 @@ Checked here:
   content and only with it; the model package imports itself relatively;
 - in a fresh virtual environment with only fmpy, numpy and scipy (the versions of this
   one, from the same pip cache; made once per module): the closed loop road -> plant ->
-  controller through fmpy's FMU2Slave in each of the 6 orders of instantiation, equal
-  bit for bit to the harness's run (the same FMU code on the same doubles, the same
-  numpy and scipy versions, the same process environment); the loop as fmpy's container
+  controller through fmpy's FMU2Slave in each of the 6 orders of instantiation, equal to
+  the harness's run (the same FMU code on the same doubles, the same numpy and scipy
+  versions, in another process: to `RTOL_PROCESS`); the loop as fmpy's container
   FMU, equal to the harness's Jacobi run; the loop in a C host
   (tests/c_loop/loop_host.c) whose FMUs' loader starts that environment's Python;
 - VehiclePlant FMUs built from two checkouts that differ in one constant (the default of
@@ -49,6 +49,17 @@ N = round(DURATION / STEP)
 COMPONENTS = ("road", "plant", "controller")
 #: The constant the second checkout changes: the default of the damper lag's cut-off.
 F_CUT, F_CUT_OTHER = "f_cut: float = _param(10.0,", "f_cut: float = _param(12.5,"
+#: A run in another process against the harness's in this one, relative to the signal's
+#: largest value: the same FMU code on the same doubles, but OpenBLAS may split a product
+#: across threads and sum it in another order when the processes' threading differs (a
+#: fresh clone's full suite: 7e-13 relative, 4e-15 absolute on a_z1 after 2 s;
+#: tests/test_interop.py's RTOL_PROCESS). Bit for bit is asked only within one process.
+RTOL_PROCESS = 1e-12
+
+
+def assert_same_run(actual, desired, name):
+    """``actual`` equals ``desired`` to `RTOL_PROCESS` of ``desired``'s largest value."""
+    np.testing.assert_allclose(actual, desired, rtol=0, atol=RTOL_PROCESS * np.max(np.abs(desired)), err_msg=name)
 
 
 def _scenario(**overrides) -> Scenario:
@@ -252,8 +263,8 @@ def test_the_closed_loop_runs_in_a_clean_python_in_every_order(clean_python, loo
     assert sorted(values) == real_outputs and all(len(x) == N + 1 for x in values.values())
     for name, x in values.items():
         # The same FMU code on the same input doubles, numpy and scipy of the same versions
-        # (wheels from the same cache), the same environment: bit for bit.
-        np.testing.assert_array_equal(x, harness_run[name], err_msg=name)
+        # (wheels from the same cache), in another process: to RTOL_PROCESS.
+        assert_same_run(x, harness_run[name], name)
 
 
 #: The child: fmpy.simulate_fmu on the container FMU of the loop (tests/test_interop.py's
@@ -285,10 +296,8 @@ def test_the_container_fmu_of_the_loop_runs_in_a_clean_python(clean_python, fmu_
     assert sorted(values) == real_outputs
     for name, x in values.items():
         # The container steps the FMUs from fmpy's C code with the harness's doubles (t_k =
-        # k * fl(0.001), h = fl(0.001)), the child in this process's environment: bit for
-        # bit. (A child with another OPENBLAS_NUM_THREADS differs in the last bits, 1e-14
-        # relative: tests/test_interop.py's sets 1.)
-        np.testing.assert_array_equal(x, jacobi[name][1:], err_msg=name)
+        # k * fl(0.001), h = fl(0.001)), in another process: to RTOL_PROCESS.
+        assert_same_run(x, jacobi[name][1:], name)
 
 
 # Two checkouts side by side -------------------------------------------------------------
@@ -353,7 +362,8 @@ def _assert_each_its_own(python, two_plants, tmp_path):
     assert [a["f_cut"] for a in alone] == [10.0, 12.5]
     assert alone[0]["a_z1"] != alone[1]["a_z1"]                 # the constant reaches the outputs
     for plants, expected in (([mine, other], alone), ([other, mine], alone[::-1])):
-        # Each as it runs alone: bit for bit, the same code on the same doubles.
+        # Each as it runs alone: bit for bit, the same code on the same doubles in child
+        # processes of one environment.
         assert _side_by_side(python, plants, tmp_path) == {"fmus": expected}
 
 
@@ -482,5 +492,5 @@ def test_the_closed_loop_runs_in_a_c_host_with_a_clean_python(clean_python, loop
     np.testing.assert_array_equal(rows[:, 0], np.arange(N + 1) * STEP)
     for j, name in enumerate(columns, 1):
         # The FMUs' code on the same doubles (17 digits round-trip), numpy and scipy of the
-        # same versions: bit for bit.
-        np.testing.assert_array_equal(rows[:, j], harness_run[name], err_msg=name)
+        # same versions, in another process: to RTOL_PROCESS.
+        assert_same_run(rows[:, j], harness_run[name], name)
