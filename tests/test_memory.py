@@ -13,9 +13,14 @@ fork and exec) must grow per call by at most twice what a plain pythonfmu FMU's 
 measured the same way in the same test (the issue's target), and sys.path not at all.
 
 Measured from call 20 to call 100 (the first calls import and warm caches), with
-transparent huge pages off for the child (prctl) and ``PYTHONMALLOC=malloc``: otherwise a
-2 MiB huge page or a 1 MiB Python arena appears in one step now and then, a few MB over
-80 calls that the allocator would reuse later, as large as the growth being measured.
+transparent huge pages off for the child (prctl), ``PYTHONMALLOC=malloc`` and glibc's mmap
+threshold fixed at its default 128 kiB (``MALLOC_MMAP_THRESHOLD_``): otherwise a 2 MiB huge
+page or a 1 MiB Python arena appears in one step now and then, and glibc, once a large
+block is freed, raises the threshold to its size, so that the road's 15 MB profile of the
+next run comes from the heap and leaves it fragmented (Road: 24.9 kB per call in one
+fresh-clone run, 4.5-4.7 kB in four others; 1.4-1.5 kB in four with the threshold fixed):
+steps of a few MB over 80 calls that the allocator would reuse later, as large as the
+growth being measured.
 """
 import json
 import subprocess
@@ -67,7 +72,8 @@ def growth_per_call(path, start=None) -> tuple[float, int]:
     """Bytes of resident memory one ``simulate_fmu`` call of ``path`` keeps, in a child, and
     the growth of sys.path over the measured calls."""
     done = subprocess.run([sys.executable, "-c", CHILD, str(path), str(CALLS), str(WARM), json.dumps(start or {})],
-                          env={"PATH": "/usr/bin:/bin", "PYTHONMALLOC": "malloc"}, capture_output=True, text=True,
+                          env={"PATH": "/usr/bin:/bin", "PYTHONMALLOC": "malloc",
+                               "MALLOC_MMAP_THRESHOLD_": "131072"}, capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
     grown, entries = json.loads(done.stdout.splitlines()[-1])

@@ -49,17 +49,24 @@ N = round(DURATION / STEP)
 COMPONENTS = ("road", "plant", "controller")
 #: The constant the second checkout changes: the default of the damper lag's cut-off.
 F_CUT, F_CUT_OTHER = "f_cut: float = _param(10.0,", "f_cut: float = _param(12.5,"
-#: A run in another process against the harness's in this one, relative to the signal's
-#: largest value: the same FMU code on the same doubles, but OpenBLAS may split a product
-#: across threads and sum it in another order when the processes' threading differs (a
-#: fresh clone's full suite: 7e-13 relative, 4e-15 absolute on a_z1 after 2 s;
-#: tests/test_interop.py's RTOL_PROCESS). Bit for bit is asked only within one process.
+#: A run in another process against the harness's in this one, relative to the largest
+#: value of the harness's signals of the same unit (as tests/test_interop.py's
+#: RTOL_PROCESS; a signal zero by symmetry, the antiphase road's heave a_z, is 1e-12 of
+#: noise): the same FMU code on the same doubles, but OpenBLAS may split a product across
+#: threads and sum it in another order when the processes' threading differs (a fresh
+#: clone's full suite: 4e-15 m/s2 on a_z1 and a_z after 2 s, 1.5e-14 of the largest
+#: acceleration). Bit for bit is asked only within one process.
 RTOL_PROCESS = 1e-12
 
 
-def assert_same_run(actual, desired, name):
-    """``actual`` equals ``desired`` to `RTOL_PROCESS` of ``desired``'s largest value."""
-    np.testing.assert_allclose(actual, desired, rtol=0, atol=RTOL_PROCESS * np.max(np.abs(desired)), err_msg=name)
+def assert_same_run(values: dict, reference, units: dict):
+    """Each signal of ``values`` (name -> array) equals ``reference[name]`` to `RTOL_PROCESS`
+    of the largest |value| of the reference's signals of its unit (``units``: name -> unit)."""
+    scale = {}
+    for name in values:
+        scale[units[name]] = max(scale.get(units[name], 0.0), float(np.max(np.abs(reference[name]))))
+    for name, x in values.items():
+        np.testing.assert_allclose(x, reference[name], rtol=0, atol=RTOL_PROCESS * scale[units[name]], err_msg=name)
 
 
 def _scenario(**overrides) -> Scenario:
@@ -159,13 +166,13 @@ def harness_run(fmu_dir):
 
 
 @pytest.fixture(scope="module")
-def real_outputs(fmu_dir) -> list[str]:
-    """The closed loop's Real outputs, qualified, sorted."""
+def real_outputs(fmu_dir) -> dict[str, str]:
+    """The closed loop's Real outputs, qualified, sorted: name -> unit."""
     from fmpy import read_model_description
 
-    return sorted(f"{c.name}.{v.name}" for c in load_system("closed_loop").components
-                  for v in read_model_description(str(c.path(fmu_dir))).modelVariables
-                  if v.causality == "output" and v.type == "Real")
+    return dict(sorted((f"{c.name}.{v.name}", v.unit or "") for c in load_system("closed_loop").components
+                       for v in read_model_description(str(c.path(fmu_dir))).modelVariables
+                       if v.causality == "output" and v.type == "Real"))
 
 
 @pytest.fixture(scope="module")
@@ -260,11 +267,10 @@ def test_the_closed_loop_runs_in_a_clean_python_in_every_order(clean_python, loo
     out = tmp_path / "loop.npz"
     run_child(clean_python, LOOP, loop_spec, order, out, cwd=tmp_path)
     values = _columns(out)
-    assert sorted(values) == real_outputs and all(len(x) == N + 1 for x in values.values())
-    for name, x in values.items():
-        # The same FMU code on the same input doubles, numpy and scipy of the same versions
-        # (wheels from the same cache), in another process: to RTOL_PROCESS.
-        assert_same_run(x, harness_run[name], name)
+    assert sorted(values) == list(real_outputs) and all(len(x) == N + 1 for x in values.values())
+    # The same FMU code on the same input doubles, numpy and scipy of the same versions
+    # (wheels from the same cache), in another process: to RTOL_PROCESS.
+    assert_same_run(values, harness_run, real_outputs)
 
 
 #: The child: fmpy.simulate_fmu on the container FMU of the loop (tests/test_interop.py's
@@ -293,11 +299,10 @@ def test_the_container_fmu_of_the_loop_runs_in_a_clean_python(clean_python, fmu_
     run_child(clean_python, CONTAINER, path, DURATION, STEP, out, cwd=tmp_path)
     values = _columns(out)
     jacobi = runner.run(_scenario(), fmu_dir, scheme="jacobi")
-    assert sorted(values) == real_outputs
-    for name, x in values.items():
-        # The container steps the FMUs from fmpy's C code with the harness's doubles (t_k =
-        # k * fl(0.001), h = fl(0.001)), in another process: to RTOL_PROCESS.
-        assert_same_run(x, jacobi[name][1:], name)
+    assert sorted(values) == list(real_outputs)
+    # The container steps the FMUs from fmpy's C code with the harness's doubles (t_k =
+    # k * fl(0.001), h = fl(0.001)), in another process: to RTOL_PROCESS.
+    assert_same_run(values, {name: jacobi[name][1:] for name in values}, real_outputs)
 
 
 # Two checkouts side by side -------------------------------------------------------------
@@ -471,7 +476,7 @@ def _c_spec(fmu_dir: Path, unzip: Path) -> tuple[str, list[str]]:
 
 @pytest.mark.slow
 def test_the_closed_loop_runs_in_a_c_host_with_a_clean_python(clean_python, loop_host, fmu_dir, harness_run,
-                                                              tmp_path):
+                                                              real_outputs, tmp_path):
     """The FMUs' loader pointed at the clean environment's python (build_fmu.install_loader's
     ``python``): a C host has no interpreter of its own, and the loader starts that one,
     which cannot import the project. Nothing of Python in the host's environment."""
@@ -490,7 +495,6 @@ def test_the_closed_loop_runs_in_a_c_host_with_a_clean_python(clean_python, loop
     rows = np.array([[float(x) for x in line.split(",")] for line in done.stdout.splitlines()])
     assert rows.shape == (N + 1, 1 + len(columns))
     np.testing.assert_array_equal(rows[:, 0], np.arange(N + 1) * STEP)
-    for j, name in enumerate(columns, 1):
-        # The FMUs' code on the same doubles (17 digits round-trip), numpy and scipy of the
-        # same versions, in another process: to RTOL_PROCESS.
-        assert_same_run(rows[:, j], harness_run[name], name)
+    # The FMUs' code on the same doubles (17 digits round-trip), numpy and scipy of the
+    # same versions, in another process: to RTOL_PROCESS.
+    assert_same_run({name: rows[:, j] for j, name in enumerate(columns, 1)}, harness_run, real_outputs)
