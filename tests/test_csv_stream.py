@@ -182,6 +182,13 @@ def _start_run(fmu_dir, out: Path):
     raise AssertionError(f"the run did not start writing: {run.communicate()[1][-2000:]!r}")
 
 
+def _kill_left(*pids: int) -> None:
+    """SIGKILL those of ``pids`` still alive (not gone, not zombies): a failed test leaves no process."""
+    for pid in pids:
+        if _state(pid) not in (None, "Z"):
+            os.kill(pid, signal.SIGKILL)
+
+
 def _ended(pid: int, timeout: float = 30.0) -> bool:
     deadline = time.monotonic() + timeout
     while _state(pid) not in (None, "Z") and time.monotonic() < deadline:
@@ -213,9 +220,7 @@ def test_a_killed_or_interrupted_run_leaves_no_process_and_no_temporary_file(fmu
         _next_run(fmu_dir, out)
         assert _temporaries(out) == []
     finally:
-        for pid in (run.pid, writer):
-            if _state(pid) not in (None, "Z"):
-                os.kill(pid, signal.SIGKILL)
+        _kill_left(run.pid, writer)
 
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
@@ -232,6 +237,4 @@ def test_a_later_run_removes_a_dead_runs_temporary_file_and_keeps_a_live_ones(fm
         _next_run(fmu_dir, out)
         assert _temporaries(out) == []
     finally:
-        for pid in (run.pid, writer):
-            if _state(pid) not in (None, "Z"):
-                os.kill(pid, signal.SIGKILL)
+        _kill_left(run.pid, writer)
