@@ -335,3 +335,24 @@ def test_a_scheduler_that_cannot_be_reached_ends_the_study_in_one_line(tmp_path)
     assert f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port}" in line and "; no run done; resume with the " \
         f"same command: python -m harness study damping --out {out} --quick --no-progress --scheduler" in line
     assert not (tmp_path / "new").exists()          # the folders it made, still empty, removed
+
+
+def test_a_comm_closed_under_a_result_is_the_scheduler_lost_when_it_no_longer_answers():
+    """The client learns of a dead scheduler by its futures cancelled or by the comm
+    closing under a result (CommClosedError), whichever it handles first: both are
+    the scheduler lost if it no longer answers, and a lost connection of the cluster
+    otherwise."""
+    from distributed.comm import CommClosedError
+
+    from harness.studies.faults import fault_of
+
+    error = CommClosedError("in <TCP (closed) ConnectionPool.gather local=tcp://127.0.0.1:1>: Stream is closed")
+    with socket.socket() as listening:
+        listening.bind(("127.0.0.1", 0))
+        listening.listen()
+        alive = f"tcp://127.0.0.1:{listening.getsockname()[1]}"
+        assert fault_of(error, "k" * 40, alive).what.startswith("lost a connection of the Dask cluster: "
+                                                                "CommClosedError")
+    dead = f"tcp://127.0.0.1:{free_port()}"
+    assert fault_of(error, "k" * 40, dead).what.startswith(f"lost the connection to the Dask scheduler at {dead} "
+                                                          "(CommClosedError: in <TCP (closed)")

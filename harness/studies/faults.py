@@ -22,6 +22,7 @@ those workers with the crashing one is recorded so too (rare: it must be on all 
 from __future__ import annotations
 
 import logging
+import socket
 from contextlib import contextmanager
 
 from distributed import KilledWorker
@@ -31,6 +32,8 @@ from harness.studies.store import FAILED
 
 #: The type of the error of a run recorded as killing its workers (`killed_error`).
 KILLED = "KilledWorker"
+#: s, how long `answers` waits for the scheduler to accept a connection.
+ANSWER_TIMEOUT_S = 2.0
 
 
 class ClusterFault(RuntimeError):
@@ -51,13 +54,35 @@ class ClusterFault(RuntimeError):
         self.execution = execution
 
 
+def answers(address: str, timeout: float = ANSWER_TIMEOUT_S) -> bool | None:
+    """Whether the scheduler at ``address`` accepts a TCP connection (None: not a TCP address)."""
+    protocol, _, where = address.rpartition("://")
+    if protocol not in ("", "tcp", "tls"):
+        return None
+    host, _, port = where.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return True
+    except (OSError, ValueError):
+        return False
+
+
 def fault_of(error: BaseException, key: str, scheduler: str) -> ClusterFault:
-    """The `ClusterFault` of an error that came back instead of run ``key``'s record."""
+    """The `ClusterFault` of an error that came back instead of run ``key``'s record.
+
+    A scheduler that dies while a result is on its way is told to the client either by
+    its futures being cancelled or by the comm closing under the result (`OSError`), the
+    one or the other depending on which event the client handles first: the scheduler
+    no longer answering decides it is the scheduler that was lost.
+    """
+    lost = "lost the connection to the Dask scheduler at " + scheduler
     if isinstance(error, FutureCancelledError) and error.reason == "scheduler-connection-lost":
-        return ClusterFault(f"lost the connection to the Dask scheduler at {scheduler}")
+        return ClusterFault(lost)
     if isinstance(error, FutureCancelledError):
         return ClusterFault(f"Dask cancelled run {key[:12]} ({error.reason})")
     first = (str(error).splitlines() or [""])[0]
+    if isinstance(error, (OSError, TimeoutError)) and answers(scheduler) is False:
+        return ClusterFault(f"{lost} ({type(error).__name__}: {first})")
     where = "lost a connection of the Dask cluster" if isinstance(error, OSError) else \
         f"Dask could not run the task of run {key[:12]} (the error is not the run's own)"
     return ClusterFault(f"{where}: {type(error).__name__}: {first}")
