@@ -264,9 +264,8 @@ def _controller_designs(dest: Path, cache: Path, synthesize: bool = False) -> Pa
     the shipped ones (`DESIGNS_DIR`), or with ``synthesize`` those of a synthesis now
     (through the cache ``cache``), the reduced ones reduced from it (needs the [synthesis]
     extra)."""
-    from HinfController import CONTROLLER_DIR
-    from semiactive.domain import MATRIX_DESIGNS
-    folder = dest / CONTROLLER_DIR
+    from semiactive.domain import CONTROLLER_RESOURCES, MATRIX_DESIGNS
+    folder = dest / CONTROLLER_RESOURCES
     folder.mkdir()
     for design in MATRIX_DESIGNS:
         if synthesize:

@@ -12,13 +12,12 @@ from pythonfmu.default_experiment import DefaultExperiment
 
 from semiactive import baselines, fmi
 from semiactive.controller import V_EPS, V_EPS_RANGE, DiscreteController, HinfRuntime, PassiveController
-from semiactive.domain import DESIGNS, LAW_DESIGNS, MATRIX_DESIGNS, STEP, WHEELS
+from semiactive.domain import CONTROLLER_RESOURCES, DESIGNS, LAW_DESIGNS, MATRIX_DESIGNS, STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
 from semiactive.parameters import FLAT_FIELDS, DamperParams, PlantParams, check_plant_params
 
 #: s, the longest communication step: taken as sub-steps of STEP with the measurement held.
 MAX_STEP = 10.0
-CONTROLLER_DIR = "controllers"
 _D = DamperParams()
 
 
@@ -100,7 +99,7 @@ class HinfController(Fmi2Slave):
         """The controller of the current parameters at rest, its command published
         (`VariableTable`); the parameters' problems."""
         t = self.table
-        folder = Path(self.resources or ".") / CONTROLLER_DIR
+        folder = Path(self.resources or ".") / CONTROLLER_RESOURCES
         available = {p.stem for p in folder.glob("*.npz")}
         problems = parameter_problems({v.name: t[v.name] for v in VARIABLES}, available)
         if problems:

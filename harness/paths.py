@@ -11,6 +11,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_FMUS = Path("build") / "fmus"
 #: The FMUs' sources (slave scripts, the model package, the loader).
 FMU_SOURCES = ROOT / "fmu_src"
+#: The shipped H-infinity designs (NAME.npz, and designs.json: what each was made from).
+DESIGNS_DIR = FMU_SOURCES / "designs"
 #: The shipped system files (harness/definition/systems/NAME.toml).
 SYSTEMS_DIR = ROOT / "harness" / "definition" / "systems"
 #: The shipped scenarios, and the paper's main one (the build writes its SSP/OSP files).

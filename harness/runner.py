@@ -161,7 +161,7 @@ def _controller(scenario: Scenario, fmu_dir):
     scenario's controller parameters and the FMU's defaults for the others."""
     from semiactive import baselines
     from semiactive.controller import DiscreteController, HinfRuntime, PassiveController
-    from semiactive.domain import LAW_DESIGNS, STEP
+    from semiactive.domain import CONTROLLER_RESOURCES, LAW_DESIGNS, STEP
 
     d = scenario.plant_params().damper
     if scenario.design == "passive":
@@ -173,7 +173,7 @@ def _controller(scenario: Scenario, fmu_dir):
         return baselines.law_runtime(scenario.design, d.passive, d.c_min, d.c_max, STEP, **laws)
     v_eps = scenario.controller.get("v_eps", float(md["v_eps"].start))
     with zipfile.ZipFile(path) as z, tempfile.TemporaryDirectory() as tmp:
-        design = DiscreteController.load(z.extract(f"resources/controllers/{scenario.design}.npz", tmp))
+        design = DiscreteController.load(z.extract(f"resources/{CONTROLLER_RESOURCES}/{scenario.design}.npz", tmp))
     return HinfRuntime(design, d.passive, d.c_min, d.c_max, v_eps)
 
 

@@ -13,6 +13,9 @@ MATRIX_DESIGNS = ("hinf_susp", "hinf_nosusp", "hinf_susp_reduced", "hinf_nosusp_
 #: The designs that are a control law in the FMU's code, no matrices: semi-active
 #: skyhook and mixed skyhook-ADD (`semiactive.baselines`).
 LAW_DESIGNS = ("skyhook", "sh_add")
+#: The folder of the controller FMU's resources that holds the matrix designs
+#: (``resources/controllers/NAME.npz``).
+CONTROLLER_RESOURCES = "controllers"
 #: The controller designs: passive damping, then the others (docs/controller.md).
 DESIGNS = ("passive", *MATRIX_DESIGNS, *LAW_DESIGNS)
 #: Right track relative to the left (paper Sec. 3.2): equal, or opposite.

@@ -34,13 +34,11 @@ from semiactive.road import RoadInput, RoadProfile
 
 from harness.engine.master import step_count
 from harness.engine.results import T_SKIP
-from harness.paths import FMU_SOURCES
+from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
 from harness.studies.study import figure
 from harness.studies.verdicts import mean_ci
 
-#: The full designs' folder (what HinfController ships).
-DESIGNS_DIR = FMU_SOURCES / "designs"
 #: The metric of each road phase: the other one is round-off there (docs/results.md).
 METRICS = {"coordinate": ("az_wk_rms", "a_z", "Wk"), "antiphase": ("ay_wd_rms", "a_y", "Wd")}
 

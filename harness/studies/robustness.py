@@ -29,7 +29,7 @@ from semiactive.domain import DEFAULT_SPEED, DESIGNS, MATRIX_DESIGNS, PHASES
 
 from harness.compare import H_INF, SAME_TOL_PERCENT, STYLES
 from harness.engine.results import T_SKIP
-from harness.paths import FMU_SOURCES
+from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data, synthesis_spec
 from harness.studies.store import OK, run_key
@@ -75,7 +75,7 @@ CLAIMS = {
 def shipped_designs() -> tuple[str, ...]:
     """The designs of `DESIGNS` the controller FMU carries: every design but a matrix
     design whose matrices are not shipped (fmu_src/designs/D.npz: one being added)."""
-    return tuple(d for d in DESIGNS if d not in MATRIX_DESIGNS or (FMU_SOURCES / "designs" / f"{d}.npz").is_file())
+    return tuple(d for d in DESIGNS if d not in MATRIX_DESIGNS or (DESIGNS_DIR / f"{d}.npz").is_file())
 
 
 @lru_cache(maxsize=None)

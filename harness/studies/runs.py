@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semiactive.domain import DEFAULT_SPEED, FADE_IN, STEP
+from semiactive.domain import CONTROLLER_RESOURCES, DEFAULT_SPEED, FADE_IN, STEP
 from semiactive.parameters import PlantParams
 
 from harness import compare, runner
@@ -163,7 +163,7 @@ def controller_fmu(controller, dest: Path) -> Path:
     from build_fmu import OPTIONS, build_fmu     # the one builder of the project's FMUs
 
     with tempfile.TemporaryDirectory(prefix="controller_fmu_") as tmp:
-        designs = Path(tmp) / "controllers"
+        designs = Path(tmp) / CONTROLLER_RESOURCES
         designs.mkdir()
         controller.save(designs / f"{controller.design}.npz")
         return build_fmu(FMU_SOURCES / "HinfController.py", Path(dest) / "HinfController.fmu",
