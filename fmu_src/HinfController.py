@@ -10,11 +10,11 @@ from pathlib import Path
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
-from semiactive import baselines, fmi
-from semiactive.controller import V_EPS, V_EPS_RANGE, DiscreteController, HinfRuntime, PassiveController
-from semiactive.domain import CONTROLLER_RESOURCES, DESIGNS, LAW_DESIGNS, MATRIX_DESIGNS, STEP, WHEELS
+from semiactive import assembly, baselines, fmi
+from semiactive.controller import V_EPS, V_EPS_RANGE
+from semiactive.domain import CONTROLLER_RESOURCES, DESIGNS, STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
-from semiactive.parameters import FLAT_FIELDS, DamperParams, PlantParams, check_plant_params
+from semiactive.parameters import FLAT_FIELDS, DamperParams
 
 #: s, the longest communication step: taken as sub-steps of STEP with the measurement held.
 MAX_STEP = 10.0
@@ -53,28 +53,11 @@ VARIABLES = (
           for i, w in enumerate(WHEELS, 1))
 
 
-_DAMPER_PARAMETERS = ("C_f", "C_r", "c_min", "c_max")
-
-
-def parameter_problems(values, designs_available) -> list[str]:
-    """Problems with the controller's parameters, each naming parameter, value and range.
-
-    The damper parameters obey the plant's rules (`check_plant_params`), so both FMUs
-    accept and refuse the same values with the same messages.
-    """
-    problems = []
-    if values["design"] not in DESIGNS:
-        problems.append(f"design = {values['design']!r} is not allowed: one of {', '.join(DESIGNS)}")
-    elif values["design"] in MATRIX_DESIGNS and values["design"] not in designs_available:
-        problems.append(f"design = {values['design']!r}: this FMU was built without it")
-    problems += check_plant_params(PlantParams().with_values(**{n: values[n] for n in _DAMPER_PARAMETERS}))
-    return problems
-
-
 @fmi.slave
 class HinfController(Fmi2Slave):
-    """Thin adapter over `semiactive.controller` and `semiactive.baselines`: measurements
-    in, damping commands out."""
+    """Thin adapter over `semiactive.controller` and `semiactive.baselines` (the runtime of
+    the design built by `semiactive.assembly.controller`): measurements in, damping
+    commands out."""
 
     author = "semiactive-suspension"
     description = ("Disturbance-accommodating H-infinity semi-active suspension controller with "
@@ -99,21 +82,11 @@ class HinfController(Fmi2Slave):
         """The controller of the current parameters at rest, its command published
         (`VariableTable`); the parameters' problems."""
         t = self.table
-        folder = Path(self.resources or ".") / CONTROLLER_RESOURCES
-        available = {p.stem for p in folder.glob("*.npz")}
-        problems = parameter_problems({v.name: t[v.name] for v in VARIABLES}, available)
+        controller, problems = assembly.controller(t, Path(self.resources or ".") / CONTROLLER_RESOURCES)
         if problems:
             return problems
-        c_passive = (t["C_f"], t["C_f"], t["C_r"], t["C_r"])
-        if t["design"] == "passive":
-            self.controller = PassiveController(c_passive)
-        elif t["design"] in LAW_DESIGNS:
-            self.controller = baselines.law_runtime(t["design"], c_passive, t["c_min"], t["c_max"], STEP,
-                                                    **{name: t[name] for name in baselines.PARAMETERS})
-        else:
-            design = DiscreteController.load(folder / f"{t['design']}.npz")
-            self.controller = HinfRuntime(design, c_passive, t["c_min"], t["c_max"], t["v_eps"])
-        c_cmd, F_cmd = self.controller.output()
+        self.controller = controller
+        c_cmd, F_cmd = controller.output()
         t.values[t.output_slice] = c_cmd + F_cmd
         return []
 

@@ -2,15 +2,17 @@
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
-from semiactive import fmi
+from semiactive import assembly, fmi
 from semiactive.domain import DEFAULT_SPEED, FADE_IN, STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
-from semiactive.parameters import FLAT_FIELDS
-from semiactive.road import AMPLITUDES, FADE_IN_RANGE, PHASES, ROAD_CLASSES, SEED_RANGE, RoadInput, RoadProfile
+from semiactive.parameters import FLAT_FIELDS, PlantParams
+from semiactive.road import AMPLITUDES, FADE_IN_RANGE, PHASES, ROAD_CLASSES, SEED_RANGE
 
 #: The plant's speed range; the wheelbase that of l_f + l_r.
 SPEED_RANGE = FLAT_FIELDS["V"][1].metadata["range"]
 WHEELBASE_RANGE = (0.2, 20.0)
+#: m, the wheelbase of the plant's default parameters (l_f + l_r).
+WHEELBASE = PlantParams().vehicle.wheelbase
 
 VARIABLES = (
     Variable("V", "parameter", DEFAULT_SPEED, "m/s", "forward speed", min=SPEED_RANGE[0], max=SPEED_RANGE[1]),
@@ -19,7 +21,7 @@ VARIABLES = (
     Variable("seed", "parameter", 1, "",
              "seed of the random phases (and amplitudes); the same seed gives the same road",
              min=SEED_RANGE[0], max=SEED_RANGE[1]),
-    Variable("wheelbase", "parameter", 2.8, "m", "front-to-rear axle distance L; rear delay L / V",
+    Variable("wheelbase", "parameter", WHEELBASE, "m", "front-to-rear axle distance L; rear delay L / V",
              min=WHEELBASE_RANGE[0], max=WHEELBASE_RANGE[1]),
     Variable("fade_in", "parameter", FADE_IN, "m", "distance over which the road rises from flat to the profile",
              min=FADE_IN_RANGE[0], max=FADE_IN_RANGE[1]),
@@ -34,7 +36,8 @@ VARIABLES = (
 
 @fmi.slave
 class Road(Fmi2Slave):
-    """Thin adapter over `semiactive.road.RoadInput`; outputs at the end of each step."""
+    """Thin adapter over `semiactive.road.RoadInput` (built by `semiactive.assembly.road`);
+    outputs at the end of each step."""
 
     author = "semiactive-suspension"
     description = "ISO 8608 random road (classes A-H), coordinate or antiphase, exact front-to-rear delay"
@@ -58,8 +61,7 @@ class Road(Fmi2Slave):
         (`VariableTable`); the parameters' problems."""
         t = self.table
         try:
-            profile = RoadProfile.iso8608(t["road_class"], seed=t["seed"], amplitudes=t["amplitudes"])
-            self.road = RoadInput(profile, t["V"], t["wheelbase"], t["phase"], t["fade_in"])
+            self.road = assembly.road(t)
         except ValueError as error:      # the message names the parameter, value and range
             return [str(error)]
         t.values[t.output_slice] = self.road.heights(t.start_time)

@@ -2,11 +2,11 @@
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
-from semiactive import fmi
+from semiactive import assembly, fmi
 from semiactive.domain import STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
-from semiactive.parameters import FLAT_FIELDS, PlantParams, check_plant_params
-from semiactive.plant import PLANT_OUTPUT_INFO, DiscretePlant
+from semiactive.parameters import FLAT_FIELDS, PlantParams
+from semiactive.plant import PLANT_OUTPUT_INFO
 
 #: Outputs: all of the plant's but the tire deflections, which would feed the road
 #: through directly (docs/fmus.md).
@@ -44,7 +44,8 @@ VARIABLES = (
 
 @fmi.slave
 class VehiclePlant(Fmi2Slave):
-    """Thin adapter: FMI variables in, `DiscretePlant.step`, FMI variables out."""
+    """Thin adapter: FMI variables in, `DiscretePlant.step` (built by
+    `semiactive.assembly.plant`), FMI variables out."""
 
     author = "semiactive-suspension"
     description = ("Full vehicle with road-induced tire side forces (toe change, scuff, compliance "
@@ -68,11 +69,10 @@ class VehiclePlant(Fmi2Slave):
     def start(self):
         """The plant of the current parameters at its static equilibrium, its outputs
         published (`VariableTable`); the parameters' problems."""
-        params = PlantParams().with_values(**{name: self.table[name] for name in FLAT_FIELDS})
-        problems = check_plant_params(params)
-        if not problems:
-            self.plant = DiscretePlant(params, STEP, OUTPUTS)
-            self.table.values[self.table.output_slice] = self.plant.y.tolist()
+        plant, problems = assembly.plant(self.table, STEP, OUTPUTS)
+        if plant is not None:
+            self.plant = plant
+            self.table.values[self.table.output_slice] = plant.y.tolist()
         return problems
 
     def advance(self, time, step, u):

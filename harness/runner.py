@@ -156,59 +156,108 @@ def _start_value_error(scenario: Scenario, e: StartValueError) -> ConfigError:
     return ConfigError(scenario.source, f"{e.component}.{e.variable}", e.problem, allowed)
 
 
-def _controller(scenario: Scenario, fmu_dir):
-    """The controller object the controller FMU runs for the scenario's design, with the
-    scenario's controller parameters and the FMU's defaults for the others."""
-    from semiactive import baselines
-    from semiactive.controller import DiscreteController, HinfRuntime, PassiveController
-    from semiactive.domain import CONTROLLER_RESOURCES, LAW_DESIGNS, STEP
+#: How the FMU holds a start value of each FMI type once the host set it
+#: (`harness.engine.fmu.Slave.set_start_values` casts the same way) and how a model
+#: description's ``start`` attribute reads.
+_SET_AS = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+_START_AS = {"Real": float, "Integer": int, "Boolean": lambda text: text in ("true", "1"), "String": str}
 
-    d = scenario.plant_params().damper
-    if scenario.design == "passive":
-        return PassiveController(d.passive)
+
+def fmu_start_values(scenario: Scenario, fmu_dir) -> dict[str, dict]:
+    """The start values each of the paper's FMUs (in ``fmu_dir``) holds for the scenario
+    once the harness set them: `Scenario.parameters` on the closed loop over the FMU's
+    defaults (the ``start`` attributes of its model description's parameters), each as the
+    FMU's type. The passive design runs without the controller FMU (as `resolve_system`
+    lets it), from the controller's derived values alone.
+
+    Raises
+    ------
+    FileNotFoundError
+        If an FMU whose defaults are needed is not in ``fmu_dir``.
+    """
+    values = {}
+    for component, given in scenario.parameters(load_system("closed_loop")).items():
+        path = Path(fmu_dir) / PAPER_FMUS[component]
+        if path.is_file():
+            variables = {v.name: v for v in read_description(path, component).modelVariables}
+        elif component == "controller" and scenario.design == "passive":
+            variables = {}
+        else:
+            raise FileNotFoundError(f"component {component}: no {PAPER_FMUS[component]} in {Path(fmu_dir).resolve()} "
+                                    "(--fmus), whose start values the reference takes; build the project's FMUs "
+                                    "with python build_fmu.py --out DIR")
+        own = {name: _START_AS[v.type](v.start) for name, v in variables.items()
+               if v.causality == "parameter" and v.start is not None}
+        own.update((name, _SET_AS[variables[name].type](value) if name in variables else value)
+                   for name, value in given.items())
+        values[component] = own
+    return values
+
+
+@contextlib.contextmanager
+def _designs_of(fmu_dir):
+    """The folder of the matrix designs of the controller FMU in ``fmu_dir``
+    (``resources/<CONTROLLER_RESOURCES>/``), extracted for the duration of the ``with``;
+    an empty folder when there is no such FMU."""
+    from semiactive.domain import CONTROLLER_RESOURCES
+
     path = Path(fmu_dir) / CONTROLLER_FMU
-    md = {v.name: v for v in read_description(path, "controller").modelVariables}
-    if scenario.design in LAW_DESIGNS:
-        laws = {name: scenario.controller.get(name, float(md[name].start)) for name in baselines.PARAMETERS}
-        return baselines.law_runtime(scenario.design, d.passive, d.c_min, d.c_max, STEP, **laws)
-    v_eps = scenario.controller.get("v_eps", float(md["v_eps"].start))
-    with zipfile.ZipFile(path) as z, tempfile.TemporaryDirectory() as tmp:
-        design = DiscreteController.load(z.extract(f"resources/{CONTROLLER_RESOURCES}/{scenario.design}.npz", tmp))
-    return HinfRuntime(design, d.passive, d.c_min, d.c_max, v_eps)
+    with tempfile.TemporaryDirectory(prefix="designs_") as tmp:
+        if path.is_file():
+            folder = f"resources/{CONTROLLER_RESOURCES}/"
+            with zipfile.ZipFile(path) as z:
+                z.extractall(tmp, [name for name in z.namelist() if name.startswith(folder)])
+        yield Path(tmp, "resources", CONTROLLER_RESOURCES)
 
 
-def reference(scenario: Scenario, fmu_dir=None, scheme: str = "gauss-seidel") -> Result:
+def _assembled(component: str, built):
+    """The model object of an assembly's ``(object, problems)``; the problems as one error."""
+    model, problems = built
+    if problems:
+        raise ValueError(f"{component}: " + "; ".join(problems))
+    return model
+
+
+def reference(scenario: Scenario, fmu_dir, scheme: str = "gauss-seidel") -> Result:
     """The scenario run by the monolithic loop `semiactive.closed_loop.simulate`.
 
-    The same model objects as inside the FMUs (`DiscretePlant`, `RoadInput`, the
-    controller of the design, its matrices read from the controller FMU), the same
-    coupling order, no FMI, the road sampled at the Road FMU's times, so the two agree
-    to the last bit. Columns are named like the co-simulation's.
+    The model objects are built by the FMUs' own assembly (`semiactive.assembly`) from
+    the very start values the FMUs get (`fmu_start_values`: the scenario's over the FMUs'
+    defaults; the matrix design read from the controller FMU), the same coupling order,
+    no FMI, the road sampled at the Road FMU's times, so the two agree to the last bit.
+    Columns are named like the co-simulation's.
 
     Parameters
     ----------
     scenario : Scenario
-    fmu_dir : str or Path, optional
-        Needed for the H-infinity designs only (their matrices travel in the FMU).
+    fmu_dir : str or Path
+        The FMUs whose defaults and matrix designs the reference takes (`fmu_start_values`).
     scheme : {"gauss-seidel", "jacobi"}
         The co-simulation's coupling scheme to reproduce.
+
+    Raises
+    ------
+    ValueError
+        If a component's start values have problems (its FMU would refuse them), naming
+        the component and each problem.
+    FileNotFoundError
+        If an FMU is missing (`fmu_start_values`).
     """
     # The model objects here, not at the top: `run` needs none of them (and scipy.linalg
     # loads with the plant FMU), a lean start (docs/performance.md).
+    from semiactive import assembly
     from semiactive.closed_loop import simulate as closed_loop
-    from semiactive.plant import PLANT_OUTPUT_NAMES, DiscretePlant
-    from semiactive.road import RoadInput, RoadProfile
+    from semiactive.plant import PLANT_OUTPUT_NAMES
 
     t_wall = clock.perf_counter()
     # The loop's outputs, the commands, and this function's columns and their stack.
     check_recording(scenario, 2 * (len(PLANT_OUTPUT_NAMES) + 16))
-    p = scenario.plant_params()
     n = step_count(0.0, scenario.duration, scenario.step)
-    plant = DiscretePlant(p, scenario.step)
-    road = RoadInput(RoadProfile.iso8608(scenario.road.road_class, seed=scenario.road.seed,
-                                         amplitudes=scenario.road.amplitudes),
-                     scenario.speed, p.vehicle.wheelbase, scenario.road.phase, scenario.road.fade_in)
-    controller = _controller(scenario, fmu_dir)
+    values = fmu_start_values(scenario, fmu_dir)
+    plant = _assembled("plant", assembly.plant(values["plant"], scenario.step))
+    road = assembly.road(values["road"])
+    with _designs_of(fmu_dir) as designs:
+        controller = _assembled("controller", assembly.controller(values["controller"], designs))
     t_loop, cpu_loop = clock.perf_counter(), clock.process_time()
     out = closed_loop(plant, road, controller, n, scheme)
     t_done, cpu_done = clock.perf_counter(), clock.process_time()

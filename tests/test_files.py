@@ -21,9 +21,10 @@ from harness import runner
 from harness.__main__ import main
 from harness.definition.config import ConfigError
 from harness.engine.results import METRIC_SIGNALS, NonFiniteError, Result
-from harness.definition.scenario import SEED_MAX, Scenario
+from harness.definition.scenario import Scenario
 from harness.engine.files import OutputError, atomic_file, output_dir, remove_stale_temporaries
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore, run_key
+from semiactive.road import SEED_RANGE
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "fmu_src"), str(ROOT)])}
@@ -290,7 +291,7 @@ def test_road_seeds_outside_the_fmi_integer_range_are_refused(seed):
     assert error.value.key == "road.seed"
     assert str(error.value) == (f"command line (over defaults): road.seed: {seed} is not allowed; "
                                 f"allowed: an integer from 0 to {2 ** 31 - 1}")
-    assert Scenario.from_data({"road": {"seed": SEED_MAX}}, "test").road.seed == SEED_MAX
+    assert Scenario.from_data({"road": {"seed": SEED_RANGE[1]}}, "test").road.seed == SEED_RANGE[1]
 
 
 def test_cli_refuses_a_seed_that_fmi2integer_would_wrap(tmp_path, caplog):
@@ -311,7 +312,7 @@ def test_a_recording_beyond_the_budget_is_refused_before_the_run(tmp_path):
                                           r"\d+ columns of them takes .* GiB; allowed: at most \d+ steps"):
         runner.run(huge, tmp_path)
     with pytest.raises(ConfigError, match=r"^test: duration: "):
-        runner.reference(huge)
+        runner.reference(huge, tmp_path)
 
 
 def test_cli_refuses_an_oversized_duration(fmu_dir, tmp_path, caplog):

@@ -264,7 +264,7 @@ def test_the_road_fmu_s_random_amplitudes_are_the_python_road_s(fmu_dir):
 def test_road_holding_metrics_of_the_cosimulation_equal_the_monolithic_loop_s(fmu_dir):
     from harness.engine.results import metrics
     s = Scenario.from_data({"duration": 3.0, "road": {"phase": "antiphase", "class": "D"}}, "test")
-    cosim, ref = metrics(runner.run(s, fmu_dir), s.plant_params()), metrics(runner.reference(s), s.plant_params())
+    cosim, ref = metrics(runner.run(s, fmu_dir), s.plant_params()), metrics(runner.reference(s, fmu_dir), s.plant_params())
     keys = ("ay_meas_wd_rms", "tire_load_rms_front", "tire_load_rms_rear", "tire_tension_fraction_any")
     assert cosim["tire_load_rms_front"] > 0.1
     for key in keys:

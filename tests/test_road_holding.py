@@ -138,9 +138,9 @@ def test_the_wd_rms_of_the_sensor_adds_g_phi_to_a_y():
     assert doubled["ay_wd_rms"] == pytest.approx(weighted_rms(g * phi, DT, "Wd", T_SKIP), rel=1e-15)
 
 
-def test_run_outputs_use_the_scenario_s_plant_parameters(tmp_path):
+def test_run_outputs_use_the_scenario_s_plant_parameters(fmu_dir, tmp_path):
     s = Scenario.from_data({"duration": 3.0, "road": {"phase": "antiphase"}, "plant": {"M_b": 1500.0}}, "test")
-    result = runner.reference(s)
+    result = runner.reference(s, fmu_dir)
     written = runner.write_outputs(result, s, tmp_path)
     doc = json.loads((tmp_path / "metrics.json").read_text())
     p = s.plant_params()

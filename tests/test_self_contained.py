@@ -382,6 +382,22 @@ def test_fmus_of_two_checkouts_run_side_by_side_where_the_project_is_installed(t
     _assert_each_its_own(sys.executable, two_plants, tmp_path)
 
 
+def test_the_reference_is_built_from_the_start_values_of_the_fmus_it_runs_against(fmu_dir, two_plants, tmp_path):
+    """The other checkout's plant FMU (its f_cut default 12.5 Hz) with this one's road and
+    controller: the reference takes that FMU's defaults, not the harness's, and equals
+    the co-simulation bit for bit (one process, the same code on the same doubles)."""
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for name in ("Road.fmu", "HinfController.fmu"):
+        os.symlink(fmu_dir / name, folder / name)
+    shutil.copy2(two_plants[1], folder / "VehiclePlant.fmu")
+    scenario = _scenario(duration=1.5)
+    assert runner.fmu_start_values(scenario, folder)["plant"]["f_cut"] == 12.5
+    cosim, ref = runner.run(scenario, folder), runner.reference(scenario, folder)
+    shared = [name for name in ref.names if name in cosim.names]        # all but the tire deflections z_t
+    assert len(shared) == len(ref.names) - 4 and [n for n in shared if not np.array_equal(cosim[n], ref[n])] == []
+
+
 #: The child: each FMU given instantiated, initialized and stepped (start values, no
 #: inputs), all kept alive; prints the imported modules whose files lie in the checkout
 #: given, and those under the names the FMUs used to share.

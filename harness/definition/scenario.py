@@ -21,7 +21,7 @@ from typing import Callable
 
 from semiactive.domain import DEFAULT_SPEED, DESIGNS, FADE_IN, STEP
 from semiactive.parameters import FLAT_FIELDS, PlantParams
-from semiactive.road import AMPLITUDES, PHASES, ROAD_CLASSES
+from semiactive.road import AMPLITUDES, PHASES, ROAD_CLASSES, SEED_RANGE
 
 from harness.definition.config import ConfigError, Table, read_toml
 from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, start_values
@@ -30,10 +30,6 @@ from harness.engine.master import Event
 from harness.engine.results import METRIC_SIGNALS, T_SKIP
 from harness.engine.system import SCHEMES, System, split
 
-#: Largest road seed: the Road FMU's ``seed`` is an fmi2Integer (32-bit signed), which
-#: would wrap a larger one, and the co-simulation and the monolithic reference would
-#: run different roads.
-SEED_MAX = 2 ** 31 - 1
 _TOP = ("description", "system", "scheme", "design", "speed", "duration", "step", "road", "plant",
         "controller", "record", "events", "parameters")
 _ROAD = ("phase", "class", "seed", "fade_in", "amplitudes")
@@ -184,7 +180,8 @@ class Scenario:
             step=top.number("step", cls.step, minimum=0.0, strict=True),
             road=Road(phase=road.string("phase", Road.phase, PHASES),
                       road_class=road.string("class", Road.road_class, ROAD_CLASSES),
-                      seed=road.integer("seed", Road.seed, minimum=0, maximum=SEED_MAX),
+                      # The Road FMU's range: its fmi2Integer (32-bit) would wrap a larger seed.
+                      seed=road.integer("seed", Road.seed, minimum=SEED_RANGE[0], maximum=SEED_RANGE[1]),
                       fade_in=road.number("fade_in", Road.fade_in, minimum=0.0),
                       amplitudes=road.string("amplitudes", Road.amplitudes, AMPLITUDES)),
             plant={name: (plant.boolean(name) if isinstance(FLAT_FIELDS[name][1].default, bool)

@@ -19,6 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from semiactive import assembly
 from semiactive.domain import DEFAULT_SPEED, FADE_IN, PHASES, STEP
 from semiactive.iso2631 import weighting_gain
 from semiactive.parameters import PlantParams
@@ -26,6 +27,8 @@ from semiactive.plant import DiscretePlant, damper_rate
 from semiactive.road import (CLASS_STEP, N0, ROAD_CLASSES, RoadInput, RoadProfile, class_psd_level,
                              displacement_psd)
 
+from harness.definition.scenario import Scenario
+from harness.definition.systems import load_system
 from harness.engine.files import finite_or_none, write_json
 from harness.studies.execute import Execution
 from harness.studies.study import figure
@@ -307,7 +310,9 @@ class Figures:
         class C road; the lag's step response and its gain and phase against frequency."""
         d = p.damper
         n = int(round(self.damper_duration / STEP))
-        road = RoadInput(RoadProfile.iso8608(self.road_class, 1), self.speed, p.vehicle.wheelbase, "coordinate")
+        # The road of a run of the default scenario at this speed and class (the Road FMU's assembly).
+        scenario = Scenario.from_data({"speed": self.speed, "road": {"class": self.road_class}}, "figures study")
+        road = assembly.road(scenario.parameters(load_system("road_plant"))["road"])
         toggling = np.where((STEP * np.arange(n) // self.switch_s) % 2 == 0, 0.0, 2 * d.c_max)
         runs = {f"{c:g}": damper_run(p, np.full(n, c), road) for c in self.commands}
         runs["toggling"] = damper_run(p, toggling, road)

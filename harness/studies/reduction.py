@@ -24,14 +24,16 @@ from typing import ClassVar
 
 import numpy as np
 
+from semiactive import assembly
 from semiactive.closed_loop import simulate
 from semiactive.controller import V_EPS, DiscreteController, HinfRuntime
-from semiactive.domain import DEFAULT_SPEED, FADE_IN, PHASES, STEP
+from semiactive.domain import DEFAULT_SPEED, PHASES, STEP
 from semiactive.iso2631 import weighted_rms
 from semiactive.parameters import PlantParams
 from semiactive.plant import DiscretePlant
-from semiactive.road import RoadInput, RoadProfile
 
+from harness.definition.scenario import Scenario
+from harness.definition.systems import load_system
 from harness.engine.master import step_count
 from harness.engine.results import T_SKIP
 from harness.paths import DESIGNS_DIR
@@ -47,13 +49,15 @@ def loop_metric(controller: DiscreteController, phase: str, seed: int, duration:
                 amplitudes: str = "random") -> float:
     """The phase's metric [m/s^2] of the closed loop of the real vehicle (with the suspension
     model) and ``controller`` on the class-C road of ``seed`` (line ``amplitudes`` as
-    `semiactive.road.RoadProfile.iso8608`), as `harness.runner.reference` builds it for
-    the default scenario."""
-    p = PlantParams(V=DEFAULT_SPEED)
-    road = RoadInput(RoadProfile.iso8608("C", seed=seed, amplitudes=amplitudes), p.V, p.vehicle.wheelbase,
-                     phase, FADE_IN)
-    runtime = HinfRuntime(controller, p.damper.passive, p.damper.c_min, p.damper.c_max, V_EPS)
-    out = simulate(DiscretePlant(p, STEP), road, runtime, step_count(0.0, duration, STEP))
+    `semiactive.road.RoadProfile.iso8608`): the road and the controller's runtime built by
+    the FMUs' assembly (`semiactive.assembly`) from the start values of the default
+    scenario on that road, as `harness.runner.reference` builds them."""
+    scenario = Scenario.from_data({"road": {"class": "C", "phase": phase, "seed": seed, "amplitudes": amplitudes}},
+                                  "reduction study")
+    values = scenario.parameters(load_system("closed_loop"))
+    road = assembly.road(values["road"])
+    runtime = assembly.hinf_runtime(controller, {"v_eps": V_EPS, **values["controller"]})   # the FMU's default v_eps
+    out = simulate(DiscretePlant(scenario.plant_params(), STEP), road, runtime, step_count(0.0, duration, STEP))
     _, signal, weight = METRICS[phase]
     return weighted_rms(out[signal], STEP, weight, T_SKIP)
 
