@@ -14,5 +14,8 @@ that no import cycle exists, counting imports inside functions):
 6. ``harness.engine`` -- the co-simulation engine: FMU instances, the master, results.
 7. ``semiactive`` (fmu_src/semiactive) -- the model package, shipped in every FMU.
 
-``harness.paths`` (the project's paths) may be imported by every layer.
+``harness.paths`` (the project's paths) may be imported by every layer. What a layer
+needs of one above it is passed down by the caller, never registered into it: a scenario
+naming a system structure file is given the structure layer's reader
+(``harness.structure.scenario_file``) as an argument.
 """

@@ -108,9 +108,11 @@ def _run(args) -> int:
     from harness import runner
     from harness.definition.scenario import Scenario, parse_override
     from harness.engine.files import output_dir
-    from harness.structure import is_structure_file
+    from harness.structure import is_structure_file, scenario_file
 
-    scenario = Scenario.load(args.scenario) if args.scenario else Scenario.from_data({}, "defaults")
+    # The structure layer's reader, passed down: a system structure file is read once.
+    scenario = (Scenario.load(args.scenario, scenario_file) if args.scenario
+                else Scenario.from_data({}, "defaults", scenario_file))
     overrides = dict(parse_override(text) for text in args.set)
     for key, value in (("system", args.system), ("scheme", args.scheme), ("road.phase", args.road),
                        ("design", args.design), ("speed", args.speed), ("duration", args.duration),

@@ -34,6 +34,7 @@ from harness.paths import SCENARIOS_DIR
 from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
+from harness.structure import scenario_file
 from semiactive.domain import DESIGNS, LAW_DESIGNS
 from harness.engine.files import atomic_file, output_dir, write_atomic
 
@@ -138,7 +139,8 @@ def scenarios(fmu_dir, duration: float | None = 20.0, seed: int | None = 1, scen
     fixed = {**({} if duration is None else {"duration": duration}), **({} if seed is None else {"road.seed": seed})}
     designs, runs = available_designs(fmu_dir), {}
     for road in ROADS:
-        base = Scenario.load(scenario if scenario is not None else SCENARIOS_DIR / f"paper_{road}.toml")
+        base = Scenario.load(scenario if scenario is not None else SCENARIOS_DIR / f"paper_{road}.toml",
+                             scenario_file)
         phase = {"road.phase": road} if scenario is not None else {}
         for design in designs:
             s = base.with_overrides({**overrides, **phase, "design": design, **fixed})

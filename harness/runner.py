@@ -41,7 +41,7 @@ RECORDING_BUDGET = 2 * 1024 ** 3
 def resolve_system(scenario: Scenario, fmu_dir) -> System:
     """The scenario's system; the passive design runs on road + plant while the controller
     FMU has not been built (the plant then holds the passive commands, the same loop)."""
-    system = load_system(scenario.system)
+    system = scenario.loaded_system
     missing = [c for c in system.components if not c.path(fmu_dir).is_file()]
     if scenario.design == "passive" and [c.fmu for c in missing] == [CONTROLLER_FMU]:
         log.warning("%s not in %s: running the passive design on system road_plant",
@@ -97,15 +97,20 @@ def check_recording(scenario: Scenario, columns: int, budget: int = RECORDING_BU
                       f"this step and recording (a recording budget of {budget / 1024 ** 3:g} GiB)")
 
 
+def _system(scenario: Scenario, fmu_dir) -> System:
+    """The system a run of the scenario runs: a system structure file's as the scenario
+    read it (`Scenario.structure`), else `resolve_system`'s."""
+    return scenario.structure.system if scenario.structure is not None else resolve_system(scenario, fmu_dir)
+
+
 @contextlib.contextmanager
 def _system_and_fmus(scenario: Scenario, fmu_dir):
     """The scenario's system and the directory its FMU paths are relative to: ``fmu_dir``
-    for a shipped system; for a system structure file (harness/structure/) its own
-    FMUs (an SSP's extracted for the duration of the ``with``)."""
-    if is_structure_file(scenario.system):
-        st = structure.read(scenario.system)
-        with structure.fmu_directory(st) as directory:
-            yield st.system, directory
+    for a shipped system; for a system structure file (harness/structure/), read once by
+    the scenario, its own FMUs (an SSP's extracted for the duration of the ``with``)."""
+    if scenario.structure is not None:
+        with structure.fmu_directory(scenario.structure) as directory:
+            yield scenario.structure.system, directory
     else:
         yield resolve_system(scenario, fmu_dir), fmu_dir
 
@@ -122,10 +127,11 @@ def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None 
             system = replace(system, scheme=scheme)
         check_recording(scenario, _recorder_columns(scenario, system, directory))
         _check_fmus_exist(system, directory, scenario.system)
+        # What the master is given, from the scenario, before it goes down to the master.
+        record, parameters = _record(scenario), scenario.parameters(system)
         try:
-            return simulate(system, directory, scenario.duration, step=scenario.step,
-                            parameters=scenario.parameters(system), record=_record(scenario),
-                            events=scenario.events, progress=progress, on_rows=on_rows)
+            return simulate(system, directory, scenario.duration, step=scenario.step, parameters=parameters,
+                            record=record, events=scenario.events, progress=progress, on_rows=on_rows)
         except StartValueError as e:
             raise _start_value_error(scenario, e) from None
 
@@ -275,8 +281,7 @@ def reference(scenario: Scenario, fmu_dir, scheme: str = "gauss-seidel") -> Resu
 def start_values(scenario: Scenario, fmu_dir) -> dict[str, dict]:
     """The start values by component that `run` sets for the scenario (on the system it
     runs, see `resolve_system`)."""
-    with _system_and_fmus(scenario, fmu_dir) as (system, _):
-        return scenario.parameters(system)
+    return scenario.parameters(_system(scenario, fmu_dir))
 
 
 def design_label(scenario: Scenario) -> str:
@@ -289,7 +294,7 @@ def design_label(scenario: Scenario) -> str:
     if "plant" not in scenario.names:
         return Path(scenario.system).stem
     commands = {f"plant.c_cmd{i}" for i in range(1, 5)}
-    commanding = dict.fromkeys(split(c.source)[0] for c in load_system(scenario.system).connections
+    commanding = dict.fromkeys(split(c.source)[0] for c in scenario.loaded_system.connections
                                if c.destination in commands)
     return ", ".join(commanding) or "passive"
 
@@ -361,7 +366,7 @@ def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None,
     names = file_columns(scenario, result.names)
     metrics_file = out / "metrics.json"
     text = inputs_text(INPUTS_FILE, scenario, None if fmu_dir is None else start_values(scenario, fmu_dir))
-    recorded = Scenario.from_data(tomllib.loads(text), INPUTS_FILE)
+    recorded = Scenario.from_data(tomllib.loads(text), INPUTS_FILE, scenario.read_structure, scenario.structure)
 
     def before_replace():           # the old metrics go, then the new inputs come, then the CSV
         metrics_file.unlink(missing_ok=True)

@@ -109,6 +109,16 @@ def test_the_model_package_imports_nothing_of_the_harness():
     assert not [m for m in GRAPH if m.startswith("semiactive") and any(o.startswith("harness") for o in GRAPH[m])]
 
 
+def test_the_definition_layer_has_no_hook_set_from_above():
+    """No function of ``harness.definition`` rebinds a module global: what a higher layer
+    gives it (the reader of system structure files) is passed down as an argument, not
+    registered into a module-level variable (issue: layers that pass data down)."""
+    found = [f"{module}:{node.lineno}: global {', '.join(node.names)}"
+             for module, path in MODULES.items() if module.startswith("harness.definition")
+             for node in ast.walk(ast.parse(path.read_text())) if isinstance(node, ast.Global)]
+    assert not found, "\n".join(found)
+
+
 def _long_without_reason(lines: list[str], start: int, end: int, limit: int) -> bool:
     """Longer than ``limit`` lines and no "# long:" comment in its first ten lines saying why."""
     return end - start + 1 > limit and not any("# long:" in line for line in lines[start - 1:start + 10])

@@ -263,7 +263,8 @@ STEMS = tuple(p.stem for p in structure.PAPER_SCENARIOS)
 
 
 def _scenario(path=structure.MAIN_SCENARIO, **overrides) -> Scenario:
-    return Scenario.load(path).with_overrides({"duration": DURATION, "record.variables": "all", **overrides})
+    return Scenario.load(path, structure.scenario_file).with_overrides(
+        {"duration": DURATION, "record.variables": "all", **overrides})
 
 
 @pytest.fixture(scope="module")
@@ -384,7 +385,7 @@ def test_the_harness_runs_from_either_file(fmu_dir, files, tmp_path):
     for path in files.values():
         # Everything from the file: system, FMUs, parameter values, step.
         data = {"system": str(path), "duration": DURATION, "record": {"variables": "all"}}
-        scenario = Scenario.from_data(data, "test")
+        scenario = Scenario.from_data(data, "test", structure.scenario_file)
         result = runner.run(scenario, tmp_path / "unused")
         assert result.names == toml.names
         np.testing.assert_array_equal(result.values, toml.values, err_msg=str(path))
@@ -393,6 +394,21 @@ def test_the_harness_runs_from_either_file(fmu_dir, files, tmp_path):
                 "--out", str(tmp_path / "cli")]) == 0
     metrics = (tmp_path / "cli" / "metrics.json").read_text()
     assert '"design": "passive"' in metrics and '"road": "antiphase"' in metrics and '"steps": 1500' in metrics
+
+
+@pytest.mark.parametrize("kind", ["ssp", "osp"])
+def test_a_run_reads_its_system_structure_file_once(files, tmp_path, monkeypatch, kind):
+    """`harness run --system FILE --set ...`: the file is read where the scenario is made
+    and handed down; neither the overrides, the run nor its recorded scenario read it again."""
+    from harness.structure import files as structure_files
+
+    reads = []
+    name = f"read_{kind}"
+    real = getattr(structure_files, name)
+    monkeypatch.setattr(structure_files, name, lambda path: reads.append(path) or real(path))
+    assert cli(["run", "--system", str(files[kind]), "--duration", "1.5", "--set", "plant.K_f=30000",
+                "--out", str(tmp_path / "run")]) == 0
+    assert reads == [files[kind]]
 
 
 def _edited_osp(files, tmp_path, old: str, new: str) -> Path:
@@ -456,7 +472,8 @@ def test_each_scenario_has_an_archive_whose_parameter_set_is_named_after_it(arch
 def test_the_harness_runs_each_scenario_from_its_archive(archives, jacobi_of, tmp_path):
     for stem, path in archives.items():
         data = {"system": str(path), "duration": DURATION, "record": {"variables": "all"}}
-        result = runner.run(Scenario.from_data(data, "test"), tmp_path / "unused", scheme="jacobi")
+        result = runner.run(Scenario.from_data(data, "test", structure.scenario_file), tmp_path / "unused",
+                            scheme="jacobi")
         np.testing.assert_array_equal(result.values, jacobi_of(stem).values, err_msg=stem)
 
 

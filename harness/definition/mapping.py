@@ -8,9 +8,10 @@ derives from the plant's parameters instead, so that the components cannot disag
 - forwards by `start_values`, which `Scenario.parameters` gives the FMUs (and the
   structure files hold);
 - backwards by `scenario_data`, with which the structure readers turn a file's start
-  values into scenario keys (harness/structure/, `Structure.scenario_data`, which
-  checks the result by reading the table forwards again), and by `settable`, what a
-  scenario can give a component, for their error messages.
+  values into scenario keys (harness/structure/, `Structure.scenario_data`), which the
+  scenario checks by reading the table forwards again (`harness.definition.scenario`,
+  `StructureFile`), and by `settable`, what a scenario can give a component, for its
+  error messages.
 """
 from __future__ import annotations
 

@@ -13,6 +13,7 @@ skyhook.c_max=2500``) and nothing else.
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from collections import Counter
 from dataclasses import dataclass, field
@@ -24,7 +25,7 @@ from semiactive.parameters import FLAT_FIELDS, PlantParams
 from semiactive.road import AMPLITUDES, PHASES, ROAD_CLASSES, SEED_RANGE
 
 from harness.definition.config import ConfigError, Table, read_toml
-from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, start_values
+from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, settable, start_values
 from harness.definition.systems import available_systems, is_structure_file, load_system
 from harness.engine.master import Event
 from harness.engine.results import METRIC_SIGNALS, T_SKIP
@@ -42,31 +43,41 @@ _EVENT = ("time", "variable", "value")
 DEFAULT_RECORD = (*METRIC_SIGNALS, "plant.v_s1", "plant.F_d1")
 
 
-#: The reader of system structure files: ``reader(path)`` gives the scenario data of the
-#: file (the keys of ``scenarios/*.toml``), see `read_structures_with`.
-_structure_reader: Callable[[str], dict] | None = None
-
-
 class StructureReaderMissing(LookupError):
-    """A scenario names a system structure file, and no reader is set (`read_structures_with`)."""
+    """A scenario names a system structure file, and no reader of such files was given
+    (``read_structure`` of `Scenario.from_data`)."""
 
 
-def read_structures_with(reader: Callable[[str], dict]) -> None:
-    """Let scenarios name a system structure file as their ``system``: ``reader(path)``
-    gives the file's scenario data, the defaults of the scenario's other keys.
+@dataclass(frozen=True)
+class StructureFile:
+    """A system structure file as a scenario takes it: plain data that the structure layer
+    (`harness.structure.scenario_file`) reads from the file and hands down; `Scenario.from_data`
+    checks it against the one mapping (`_check_structure`) and keeps it (`Scenario.structure`),
+    so the runner takes the file's system and FMUs from it without reading the file again.
 
-    harness.structure sets its reader when it is imported: it builds on this layer
-    (scenarios, system files), which therefore may not import it (harness/__init__.py).
+    Attributes
+    ----------
+    path : Path
+        The file.
+    system : System
+        Its components (each ``fmu`` relative to the folder of the file's FMUs), connections,
+        scheme and step.
+    parameters : dict
+        Its start values by component, then variable, typed as in the file.
+    data : dict
+        The scenario keys that give these start values (`mapping.scenario_data`, the
+        mapping read backwards), its step and its duration: the defaults of the
+        scenario's other keys.
+    elements : dict
+        The file's element of each component, ``(component, None)``, and parameter,
+        ``(component, variable)``, for the error messages.
     """
-    global _structure_reader
-    _structure_reader = reader
 
-
-def _structure_data(path: str) -> dict:
-    if _structure_reader is None:
-        raise StructureReaderMissing(f"{path}: reading a system structure file needs harness.structure; "
-                                     "import it first")
-    return _structure_reader(path)
+    path: Path
+    system: System
+    parameters: dict = field(repr=False)
+    data: dict = field(repr=False)
+    elements: dict = field(repr=False)
 
 
 @dataclass(frozen=True)
@@ -115,36 +126,46 @@ class Scenario:
     #: The component names of the system (of a system file; the paper's three for a
     #: system structure file, whose reader checks its components).
     names: tuple[str, ...] = COMPONENTS
+    #: The system structure file that ``system`` names, as read (`StructureFile`); None
+    #: for any other system.
+    structure: StructureFile | None = field(default=None, repr=False, compare=False)
+    #: The system that ``system`` names, as read (`load_system`, or the structure file's),
+    #: so that a run does not read it again.
+    loaded_system: System | None = field(default=None, repr=False, compare=False)
+    #: The reader of system structure files the scenario was given (`from_data`), which
+    #: `with_overrides` hands on.
+    read_structure: Callable[[str], StructureFile] | None = field(default=None, repr=False, compare=False)
 
     @classmethod
-    def load(cls, path) -> "Scenario":
-        """Read and check a scenario file."""
-        return cls.from_data(read_toml(Path(path)), str(path))
+    def load(cls, path, read_structure: Callable[[str], StructureFile] | None = None) -> "Scenario":
+        """Read and check a scenario file (``read_structure`` as `from_data`)."""
+        return cls.from_data(read_toml(Path(path)), str(path), read_structure)
 
     @classmethod
-    def from_data(cls, data: dict, source: str) -> "Scenario":
-        """Check a scenario's content; errors name ``source``, the key and what is allowed.
+    def from_data(cls, data: dict, source: str, read_structure: Callable[[str], StructureFile] | None = None,
+                  structure: StructureFile | None = None) -> "Scenario":
+        """Check a scenario's content; errors (`ConfigError`) name ``source``, the key and
+        what is allowed.
 
         With ``system`` a system structure file (an SSP archive or an
-        OspSystemStructure.xml, harness/structure/), the file's values (parameters,
-        step, stop time) are the defaults the other keys of ``data`` override.
+        OspSystemStructure.xml, harness/structure/), the file's values (parameters, step,
+        stop time) are the defaults the other keys of ``data`` override: the file is
+        ``structure`` if that is the file, else ``read_structure(path)``, the structure
+        layer's reader (`harness.structure.scenario_file`) that the callers pass down;
+        without either, `StructureReaderMissing`.
         """
         top = Table(source, data)
         system = _system(top)
         if is_structure_file(system):
             top.only(_TOP)
+            structure = _structure_file(system, structure, read_structure)
             others = {key: value for key, value in data.items() if key != "system"}
-            top = Table(source, _merge(_structure_data(system), others))
-            names, components = COMPONENTS, {}
+            top = Table(source, _merge(structure.data, others))
+            loaded, names, components = structure.system, COMPONENTS, {}
         else:
-            names = load_system(system).names
-            own = tuple(name for name in names if name not in COMPONENTS)
-            clash = [name for name in own if name in _TOP]
-            if clash:
-                raise top.error("system", f"system {system!r} has a component named {clash[0]!r}, a key of "
-                                "the scenario itself", f"components named other than {', '.join(_TOP)}")
-            top.only((*_TOP, *own))
-            components = {name: _component_table(top, name) for name in own if name in top.data}
+            structure = None
+            loaded, components = _system_components(top, system)
+            names = loaded.names
         road = top.table("road")
         road.only(_ROAD)
         plant = top.table("plant")
@@ -194,6 +215,9 @@ class Scenario:
             recorded=_recorded(top),
             components=components,
             names=names,
+            structure=structure,
+            loaded_system=loaded,
+            read_structure=read_structure,
         )
 
     def resolved(self, parameters: dict | None = None) -> dict:
@@ -236,7 +260,7 @@ class Scenario:
                     raise ConfigError("command line", ".".join(tables[:i + 1]), "not a table",
                                       f"top-level keys {', '.join(_TOP)}")
             target[name] = value
-        return Scenario.from_data(data, f"command line (over {self.source})")
+        return Scenario.from_data(data, f"command line (over {self.source})", self.read_structure, self.structure)
 
     def plant_params(self) -> PlantParams:
         """The plant's parameters: the defaults with the scenario's values and speed."""
@@ -272,6 +296,20 @@ class Scenario:
         if self.recorded:
             _check_recorded(self.source, self.recorded, values)
         return values
+
+
+def _system_components(top: Table, system: str) -> tuple[System, dict]:
+    """The system ``system`` names (`load_system`) and the tables the scenario ``top`` gives
+    its own components (not the paper's three), its keys checked."""
+    loaded = load_system(system)
+    names = loaded.names
+    own = tuple(name for name in names if name not in COMPONENTS)
+    clash = [name for name in own if name in _TOP]
+    if clash:
+        raise top.error("system", f"system {system!r} has a component named {clash[0]!r}, a key of "
+                        "the scenario itself", f"components named other than {', '.join(_TOP)}")
+    top.only((*_TOP, *own))
+    return loaded, {name: _component_table(top, name) for name in own if name in top.data}
 
 
 def _record_variables(record: Table):
@@ -358,6 +396,59 @@ def _merge(base: dict, data: dict) -> dict:
         else:
             out[key] = copy.deepcopy(value)
     return out
+
+
+def _structure_file(path: str, structure: StructureFile | None,
+                    read_structure: Callable[[str], StructureFile] | None) -> StructureFile:
+    """The structure file ``path``: ``structure`` if it is that file, else read by
+    ``read_structure``; checked (`_check_structure`)."""
+    if structure is None or structure.path != Path(path):
+        if read_structure is None:
+            raise StructureReaderMissing(f"{path}: reading a system structure file needs the reader of "
+                                         "harness.structure (harness.structure.scenario_file), passed as "
+                                         "read_structure")
+        structure = read_structure(path)
+        _check_structure(structure)
+    return structure
+
+
+def _check_structure(structure: StructureFile) -> None:
+    """Refuse a structure file whose start values are not exactly those its scenario data
+    (``structure.data``) gives its system: a component the scenarios do not know, a
+    parameter they cannot set, a value the harness derives from others that disagrees.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file, the element and what is allowed.
+    """
+    source = str(structure.path)
+    expected = Scenario.from_data(structure.data, source).parameters(structure.system)
+    for component, values in structure.parameters.items():
+        if component not in expected:
+            raise ConfigError(source, structure.elements[component, None], "a component the scenarios have no "
+                              "parameters for", ", ".join(expected))
+        for name, value in values.items():
+            if name not in expected[component]:
+                keys = settable(component)
+                raise ConfigError(source, structure.elements[component, name],
+                                  f"{name} = {value!r} cannot be set by a scenario",
+                                  ", ".join(keys) if keys else ", ".join(expected[component]))
+            want = expected[component][name]
+            if not _same_number(value, want):
+                raise ConfigError(source, structure.elements[component, name],
+                                  f"{value!r} disagrees with {want!r}, which the harness derives from the "
+                                  "other values (docs/cosimulation.md, derived start values)", f"{want!r}")
+
+
+def _same_number(a, b) -> bool:
+    """Whether a file's value is the one expected: numbers by value (NaN equals NaN)."""
+    if isinstance(a, float) or isinstance(b, float):
+        try:
+            return float(a) == float(b) or (math.isnan(float(a)) and math.isnan(float(b)))
+        except (TypeError, ValueError):
+            return False
+    return a == b
 
 
 def parse_override(text: str) -> tuple[str, object]:

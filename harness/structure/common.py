@@ -4,9 +4,10 @@ reading one, the FMUs' interfaces the writers need, and `Structure`, a file read
 One source of truth: every file is generated from a `System` (``harness/definition/systems/*.toml``)
 and a `Scenario` (``scenarios/*.toml``); the parameter values are exactly the start values
 `Scenario.parameters` gives the FMUs. Reading a file gives back the system and scenario
-data (`Structure.scenario_data`: the one scenario mapping of `harness.definition.mapping`
-read backwards, checked by reading it forwards again), so ``python -m harness run
---system FILE`` runs the same co-simulation.
+data (`Structure.scenario_file`: the one scenario mapping of `harness.definition.mapping`
+read backwards, handed down to the definition layer, which checks it by reading the
+mapping forwards again), so ``python -m harness run --system FILE`` runs the same
+co-simulation.
 """
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from pathlib import Path
 
 from harness.definition import mapping
 from harness.definition.config import ConfigError
-from harness.definition.scenario import Scenario
+from harness.definition.scenario import StructureFile
 from harness.engine.fmu import read_description
 from harness.engine.system import FMU_PATH_ALLOWED, System, fmu_path_problem
 from harness.paths import MAIN_SCENARIO, SCENARIOS_DIR
@@ -217,61 +218,42 @@ class Structure:
     parameter_set: str | None = None
 
     def scenario_data(self) -> dict:
-        """Scenario data (the keys of ``scenarios/*.toml``) that give exactly these
-        parameter values: the scenario mapping (`harness.definition.mapping`) read
-        backwards, checked by reading it forwards (`Scenario.parameters`).
+        """Scenario data (the keys of ``scenarios/*.toml``) that give these parameter
+        values: the scenario mapping (`harness.definition.mapping.scenario_data`) read
+        backwards, with the file's step and duration. Plain data: the definition layer
+        checks it (`scenario_file`, `harness.definition.scenario.Scenario.from_data`).
 
         Raises
         ------
         ConfigError
-            Naming the file, the element and what is allowed, for a component the
-            scenarios do not know, a value the harness derives from another one and that
-            disagrees with it, or a parameter the scenarios cannot set.
+            Naming the file and the element, for a start time other than 0.
         """
-        source = str(self.path)
         if self.start not in (None, 0.0):
-            raise ConfigError(source, _start_element(self.path), f"start time {self.start!r} s is not "
+            raise ConfigError(str(self.path), _start_element(self.path), f"start time {self.start!r} s is not "
                               "supported", "0 (the harness starts every run at 0)")
-        p = {name: dict(values) for name, values in self.parameters.items()}
-        data = mapping.scenario_data(p)
+        data = mapping.scenario_data({name: dict(values) for name, values in self.parameters.items()})
         if self.step is not None:
             data["step"] = self.step
         if self.stop is not None:
             data["duration"] = self.stop - (self.start or 0.0)
-        scenario = Scenario.from_data(data, source)
-        expected = scenario.parameters(self.system)
-        for component, values in p.items():
-            if component not in expected:
-                raise ConfigError(source, _element(self.path, component), "a component the scenarios have no "
-                                  "parameters for", ", ".join(expected))
-            for name, value in values.items():
-                if name not in expected[component]:
-                    raise ConfigError(source, _element(self.path, component, name),
-                                      f"{name} = {value!r} cannot be set by a scenario",
-                                      _settable(component, expected[component]))
-                want = expected[component][name]
-                if not _same(value, want):
-                    raise ConfigError(source, _element(self.path, component, name),
-                                      f"{value!r} disagrees with {want!r}, which the harness derives from the "
-                                      "other values (docs/cosimulation.md, derived start values)",
-                                      f"{want!r}")
         return data
 
+    def scenario_file(self) -> StructureFile:
+        """The file as a scenario takes it (`StructureFile`): its system, its start values,
+        their scenario data (`scenario_data`) and the element of each, for the errors
+        `Scenario.from_data` raises when it checks them.
 
-def _same(a, b) -> bool:
-    """Whether a file's value is the one expected: numbers by value (NaN equals NaN)."""
-    if isinstance(a, float) or isinstance(b, float):
-        try:
-            return float(a) == float(b) or (math.isnan(float(a)) and math.isnan(float(b)))
-        except (TypeError, ValueError):
-            return False
-    return a == b
-
-
-def _settable(component: str, expected: dict) -> str:
-    """What a scenario can give ``component`` (`mapping.settable`), for the error message."""
-    keys = mapping.settable(component)
-    return ", ".join(keys) if keys else ", ".join(expected)
+        Raises
+        ------
+        ConfigError
+            As `scenario_data`.
+        """
+        elements = {}
+        for component, values in self.parameters.items():
+            elements[component, None] = _element(self.path, component)
+            elements.update(((component, name), _element(self.path, component, name)) for name in values)
+        return StructureFile(self.path, self.system, {name: dict(values) for name, values in self.parameters.items()},
+                             self.scenario_data(), elements)
 
 
 def _start_element(path: Path) -> str:

@@ -1,6 +1,6 @@
 """The structure files as a whole: the build's (`write_structures`), reading either
-format (`read`), the directory of a file's FMUs (`fmu_directory`), and the scenario data
-of a file for a scenario that names it as its system (`scenario_data`).
+format (`read`), the directory of a file's FMUs (`fmu_directory`), and the reader of a file
+for a scenario that names it as its system (`scenario_file`).
 """
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from harness.definition.config import ConfigError
-from harness.definition.scenario import Scenario
+from harness.definition.scenario import Scenario, StructureFile
 from harness.definition.systems import load_system
 from harness.engine.fmu import FmuFileError
 from harness.engine.system import System
@@ -33,7 +33,7 @@ def write_structures(out_dir, scenarios=None, system=None) -> list[Path]:
     written = []
     for i, scenario in enumerate(PAPER_SCENARIOS if scenarios is None else scenarios):
         if not isinstance(scenario, Scenario):
-            scenario = Scenario.load(scenario)
+            scenario = Scenario.load(scenario, scenario_file)
         on = _with_step(system if system is not None else load_system(scenario.system), scenario.step)
         parameters = scenario.parameters(on)
         name = Path(scenario.source).stem
@@ -70,8 +70,9 @@ def read(path) -> Structure:
 
 
 @contextlib.contextmanager
-def fmu_directory(structure: Structure):
-    """The directory the structure's component FMU paths are relative to, for the
+def fmu_directory(structure: Structure | StructureFile):
+    """The directory the structure's component FMU paths are relative to (a `Structure`
+    or the `StructureFile` of a scenario: its ``path`` and ``system``), for the
     duration of the ``with``: for an SSP a temporary extraction of the component FMUs
     of the archive (`harness.structure.ssp.extracted`, whose refusals it raises), for an
     OSP file its directory.
@@ -92,10 +93,10 @@ def fmu_directory(structure: Structure):
             raise e.named(f"{structure.path}: {member.relative_to(base).as_posix()}") from None
 
 
-def scenario_data(path) -> dict:
-    """The scenario data of the structure file ``path`` (`Structure.scenario_data`): the
-    defaults of a scenario whose ``system`` names the file (the reader
-    `harness.definition.scenario.read_structures_with` is given).
+def scenario_file(path) -> StructureFile:
+    """The structure file ``path`` as a scenario takes it (`Structure.scenario_file`): the
+    reader that the callers above pass down to scenarios whose ``system`` names such a file
+    (``read_structure`` of `harness.definition.scenario.Scenario.from_data`).
 
     Raises
     ------
@@ -104,4 +105,4 @@ def scenario_data(path) -> dict:
     FileNotFoundError
         If there is no such file.
     """
-    return read(path).scenario_data()
+    return read(path).scenario_file()

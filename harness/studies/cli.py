@@ -133,12 +133,13 @@ def overrides(args: argparse.Namespace) -> dict:
     """The scenario keys ``--scenario`` and ``--set`` give (``--set`` last), parsed as ``run --set``."""
     from harness.definition.config import read_toml
     from harness.definition.scenario import Scenario, parse_override
+    from harness.structure import scenario_file
     from harness.studies.study import scenario_overrides
 
     out = {}
     if args.scenario:
         data = read_toml(args.scenario)
-        Scenario.from_data(data, str(args.scenario))            # its errors name the file
+        Scenario.from_data(data, str(args.scenario), scenario_file)     # its errors name the file
         out.update(scenario_overrides(data))
     out.update(parse_override(text) for text in args.set)
     return out

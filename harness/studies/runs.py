@@ -21,7 +21,7 @@ import numpy as np
 from semiactive.domain import CONTROLLER_RESOURCES, DEFAULT_SPEED, FADE_IN, STEP
 from semiactive.parameters import PlantParams
 
-from harness import compare, runner
+from harness import compare, runner, structure
 from harness.paths import FMU_SOURCES, ROOT
 from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
 from harness.definition.scenario import Scenario
@@ -127,7 +127,8 @@ def run_one(scenario: dict, fmu_dir, controller_fmu=None) -> dict:
         If a recorded signal or a metric is NaN or infinite (the run fails: its record
         names the signal and the time it went non-finite).
     """
-    s = Scenario.from_data(scenario, "study run")
+    s = Scenario.from_data(scenario, "study run", structure.scenario_file)
+    p = s.plant_params()
     with tempfile.TemporaryDirectory(prefix="study_fmus_") as tmp:
         if controller_fmu is not None:
             for name in ("Road.fmu", "VehiclePlant.fmu"):
@@ -135,7 +136,7 @@ def run_one(scenario: dict, fmu_dir, controller_fmu=None) -> dict:
             os.symlink(Path(controller_fmu).resolve(), Path(tmp, runner.CONTROLLER_FMU))
             fmu_dir = tmp
         result = runner.run(s, fmu_dir)
-    values = finite_metrics(result, s.plant_params())
+    values = finite_metrics(result, p)
     skip = int(round(T_SKIP / result.step))
     roll = {f"{n.split('.')[1]}_rms": float(np.sqrt(np.mean(result[n][skip:] ** 2))) for n in ROLL_SIGNALS}
     overflow = [f"metric {k} = {v!r}" for k, v in roll.items() if not math.isfinite(v)]

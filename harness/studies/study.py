@@ -17,6 +17,7 @@ from matplotlib.figure import Figure      # no pyplot: PNGs through Agg, no disp
 
 from harness.definition.config import ConfigError, toml_text
 from harness.definition.scenario import Scenario
+from harness.structure import scenario_file
 from harness.engine.files import finite_or_none, output_dir, write_atomic, write_json
 from harness.studies.execute import Execution, brief, execute
 from harness.studies.faults import ClusterFault
@@ -93,7 +94,8 @@ def overriding(study, specs, overrides: dict) -> Callable[[dict], dict]:
     def apply(spec: dict) -> dict:
         if spec.get("kind") != "cosim":
             return spec
-        scenario = Scenario.from_data(spec["scenario"], f"study {study.name} run").with_overrides(overrides)
+        scenario = Scenario.from_data(spec["scenario"], f"study {study.name} run",
+                                      scenario_file).with_overrides(overrides)
         return {**spec, "scenario": scenario.data}
 
     for spec in specs:                  # the errors now, before any run
