@@ -34,24 +34,15 @@ from harness.paths import SCENARIOS_DIR
 from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
+from semiactive.designs import LABELS, PAPER_DESIGNS, STYLES
 from semiactive.domain import DESIGNS, LAW_DESIGNS
 from harness.engine.files import atomic_file, output_dir, write_atomic
 
 log = logging.getLogger(__name__)
 ROADS = ("coordinate", "antiphase")
-LABELS = {"passive": "passive (non control)", "hinf_susp": "H∞ with susp. model",
-          "hinf_nosusp": "H∞ without susp. model", "skyhook": "skyhook (simple law)",
-          "sh_add": "SH-ADD (simple law)", "hinf_susp_reduced": "H∞ with susp. model, reduced order",
-          "hinf_nosusp_reduced": "H∞ without susp. model, reduced order"}
-#: Line style per design, so that designs lying on top of each other stay visible: the
-#: later ones are drawn over the earlier ones with gaps (dashed, dotted).
-STYLES = {"passive": {"color": "black", "linestyle": "-", "lw": 1.1},
-          "hinf_susp": {"color": "tab:red", "linestyle": "--", "lw": 1.1},
-          "hinf_nosusp": {"color": "tab:blue", "linestyle": ":", "lw": 1.4},
-          "skyhook": {"color": "tab:green", "linestyle": "-.", "lw": 0.9},
-          "sh_add": {"color": "tab:orange", "linestyle": (0, (5, 2, 1, 2, 1, 2)), "lw": 0.9}}
-#: The designs the figures draw: not the reduced-order ones, which lie within 1 % of their
-#: full designs (docs/controller.md) and would hide them; metrics.md has their rows.
+#: The designs the figures draw, those with a line style in the catalogue (`semiactive.designs`):
+#: not the reduced-order ones, which lie within 1 % of their full designs (docs/controller.md)
+#: and would hide them; metrics.md has their rows.
 PLOTTED = tuple(STYLES)
 #: The figures by paper figure number.
 FIGURES = {16: "fig16_time_histories.png", 17: "fig17_lissajous.png", 18: "fig18_psd.png"}
@@ -382,9 +373,10 @@ def _difference_percent(results, road, name) -> float:
     return 100.0 * float(np.sqrt(np.mean(diff ** 2)) / np.sqrt(np.mean(rs["passive"][name][keep] ** 2)))
 
 
-#: The paper's two designs, whose claims are checked; the simple laws (LAW_DESIGNS) run in the
-#: tables and figures only (the baselines study sets them against these on many roads).
-H_INF = ("hinf_susp", "hinf_nosusp")
+#: The paper's two designs, whose claims are checked (`semiactive.designs.PAPER_DESIGNS`); the
+#: simple laws (LAW_DESIGNS) run in the tables and figures only (the baselines study sets them
+#: against these on many roads).
+H_INF = PAPER_DESIGNS
 
 
 def _coordinate_claims(results, table) -> dict:

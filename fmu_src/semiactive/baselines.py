@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from . import designs
 from .parameters import PlantParams
 
 #: Hz, corner of the body-velocity estimator's leak 1 / (s + 2 pi f): below it the
@@ -199,11 +200,25 @@ PARAMETERS = {
 }
 
 
-def law_runtime(design: str, c_passive, c_min: float, c_max: float, dt: float, zeta_sky: float = ZETA_SKY,
-                f_cross: float = F_CROSS) -> LawRuntime:
-    """The runtime of a law design (``domain.LAW_DESIGNS``) with its tuning parameter."""
-    if design == "skyhook":
-        return Skyhook(c_passive, c_min, c_max, dt, skyhook_damping(zeta_sky))
-    if design == "sh_add":
-        return ShAdd(c_passive, c_min, c_max, dt, f_cross)
-    raise ValueError(f"design {design!r} is not a law: skyhook or sh_add")
+def skyhook(c_passive, c_min: float, c_max: float, dt: float, zeta_sky: float = ZETA_SKY) -> Skyhook:
+    """The skyhook law's runtime, c_sky per corner ``zeta_sky`` times its critical damping."""
+    return Skyhook(c_passive, c_min, c_max, dt, skyhook_damping(zeta_sky))
+
+
+def sh_add(c_passive, c_min: float, c_max: float, dt: float, f_cross: float = F_CROSS) -> ShAdd:
+    """The SH-ADD law's runtime, crossover at ``f_cross`` Hz."""
+    return ShAdd(c_passive, c_min, c_max, dt, f_cross)
+
+
+def law_runtime(design: str, c_passive, c_min: float, c_max: float, dt: float, **parameters) -> LawRuntime:
+    """The runtime of a law design (``domain.LAW_DESIGNS``), built by the function of this
+    module its catalogue entry names (`semiactive.designs.Design.law`) with its own tuning
+    parameters among ``parameters`` (`PARAMETERS`; those not given at their defaults)."""
+    entry = designs.BY_NAME.get(design)
+    if entry is None or entry.kind != "law":
+        raise ValueError(f"design {design!r} is not a law: {' or '.join(designs.names('law'))}")
+    unknown = set(parameters) - set(PARAMETERS)
+    if unknown:
+        raise TypeError(f"law_runtime: no law parameter {', '.join(sorted(unknown))}; allowed: {', '.join(PARAMETERS)}")
+    build = globals()[entry.law]
+    return build(c_passive, c_min, c_max, dt, **{k: parameters[k] for k in entry.parameters if k in parameters})

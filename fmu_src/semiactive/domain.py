@@ -3,21 +3,22 @@
 Wheels are numbered 1 front-left, 2 front-right, 3 rear-left, 4 rear-right; every
 per-wheel variable (``z_r1``, ``a_z1``, ``c_cmd1``, ...) follows that order.
 """
+from . import designs
 
 #: The four corners, in wheel-number order (1..4).
 WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 #: The designs HinfController runs from matrices shipped with it (fmu_src/designs/*.npz):
 #: the paper's two H-infinity designs, with and without the suspension model, and their
-#: balanced truncations (`semiactive.reduction`).
-MATRIX_DESIGNS = ("hinf_susp", "hinf_nosusp", "hinf_susp_reduced", "hinf_nosusp_reduced")
+#: balanced truncations (`semiactive.reduction`); read from the catalogue `semiactive.designs`.
+MATRIX_DESIGNS = designs.names("matrix")
 #: The designs that are a control law in the FMU's code, no matrices: semi-active
 #: skyhook and mixed skyhook-ADD (`semiactive.baselines`).
-LAW_DESIGNS = ("skyhook", "sh_add")
+LAW_DESIGNS = designs.names("law")
 #: The folder of the controller FMU's resources that holds the matrix designs
 #: (``resources/controllers/NAME.npz``).
 CONTROLLER_RESOURCES = "controllers"
 #: The controller designs: passive damping, then the others (docs/controller.md).
-DESIGNS = ("passive", *MATRIX_DESIGNS, *LAW_DESIGNS)
+DESIGNS = designs.names()
 #: Right track relative to the left (paper Sec. 3.2): equal, or opposite.
 PHASES = ("coordinate", "antiphase")
 #: m/s, the paper's forward speed (60 km/h, Sec. 3.4 and 4.1).

@@ -18,9 +18,9 @@ import numpy as np
 from matplotlib.ticker import NullFormatter
 
 from semiactive import baselines
+from semiactive.designs import CATALOGUE, PAPER_DESIGNS as H_INF
 from semiactive.domain import DEFAULT_SPEED, LAW_DESIGNS
 
-from harness.compare import H_INF
 from harness.engine.results import T_SKIP
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data
@@ -28,8 +28,9 @@ from harness.studies.store import OK, run_key
 from harness.studies.study import figure
 from harness.studies.verdicts import mean_halfwidth
 
-#: The tuning parameter of each law (a HinfController parameter, scenario key controller.NAME).
-TUNING = {"skyhook": "zeta_sky", "sh_add": "f_cross"}
+#: The tuning parameter of each law (a HinfController parameter, scenario key controller.NAME),
+#: its first in the catalogue (`semiactive.designs`).
+TUNING = {d.name: d.parameters[0] for d in CATALOGUE if d.kind == "law"}
 #: (result key, road it is taken on, label) of the tables; the criterion is the sum of the first two.
 MEASURES = (("az_wk_rms", "coordinate", "Wk a_z, coordinate [m/s²]"),
             ("ay_wd_rms", "antiphase", "Wd a_y, antiphase [m/s²]"),

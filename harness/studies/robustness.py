@@ -25,9 +25,10 @@ from typing import ClassVar
 
 import numpy as np
 
+from semiactive.designs import PAPER_DESIGNS as H_INF, STYLES
 from semiactive.domain import DEFAULT_SPEED, DESIGNS, MATRIX_DESIGNS, PHASES
 
-from harness.compare import H_INF, SAME_TOL_PERCENT, STYLES
+from harness.compare import SAME_TOL_PERCENT
 from harness.engine.results import T_SKIP
 from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
