@@ -31,7 +31,9 @@ from scipy.signal import welch
 
 from harness import runner
 from harness.paths import SCENARIOS_DIR
-from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
+from harness.definition.metrics import T_SKIP, finite_metrics
+from harness.definition import metrics as catalogue
+from harness.engine.results import NonFiniteError
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
 from semiactive.designs import LABELS, PAPER_DESIGNS, STYLES
@@ -59,19 +61,14 @@ PSD_LOW_SEGMENT_S = 1.0 / PSD_LOW_BIN_HZ
 NPERSEG = 4096
 PSD_BAND_HZ = (0.2, 50.0)
 
-#: The metrics table: key, label with unit, direction.
-METRICS = (("az_wk_rms", "Wk-weighted RMS of a_z [m/s²]", "vertical"),
-           ("ay_wd_rms", "Wd-weighted RMS of a_y [m/s²]", "lateral"),
-           ("az_rms", "RMS of a_z [m/s²]", "vertical"),
-           ("ay_rms", "RMS of a_y [m/s²]", "lateral"))
-RUN_FACTS = (("steps", "steps"), ("wall_time_s", "wall time [s]"))
-TABLE_KEYS = tuple(k for k, _, _ in METRICS) + tuple(k for k, _ in RUN_FACTS)
+#: The metrics table: key, label with unit, direction (`harness.definition.metrics`, table "ride").
+METRICS = tuple((m.key, m.label, m.direction) for m in catalogue.table("ride"))
+#: ... its run facts: key, label.
+RUN_FACTS = tuple((m.key, m.label) for m in catalogue.table("facts"))
 #: The road-holding table (docs/model.md §11): key, label with unit, direction (None: both
 #: roads excite it); then the shares of time in tension, without a change against passive (often 0).
-ROAD_HOLDING = (("ay_meas_wd_rms", "Wd-weighted RMS of a_y + g·φ, body-fixed sensor [m/s²]", "lateral"),
-                *((f"tire_load_rms_{a}", f"RMS of dynamic / static tire load, {a} [–]", None) for a in ("front", "rear")))
-TENSION = tuple((f"tire_tension_fraction_{w}", f"{'any tire' if w == 'any' else f'wheel {w}'} in tension [share of time]")
-                for w in ("any", 1, 2, 3, 4))
+ROAD_HOLDING = tuple((m.key, m.label, m.direction) for m in catalogue.table("road holding"))
+TENSION = tuple((m.key, m.label) for m in catalogue.table("tension"))
 #: The direction a road does not excite: its CoG acceleration cancels by symmetry.
 SYMMETRY_ZERO = {"coordinate": "lateral", "antiphase": "vertical"}
 #: ... and is shown as zero when below this fraction of the same metric on the other road.

@@ -20,7 +20,8 @@ from harness.definition.config import ConfigError, toml_text
 from harness.definition.mapping import PAPER_FMUS, bound
 from harness.engine.fmu import StartValueError, read_description
 from harness.engine.master import simulate, step_count
-from harness.engine.results import METRIC_SIGNALS, Result, finite_metrics, write_csv
+from harness.definition.metrics import METRIC_SIGNALS, finite_metrics
+from harness.engine.results import Result, write_csv
 from harness import structure
 from harness.definition.scenario import Scenario
 from harness.engine.csv_stream import CsvStream, available as csv_stream_available

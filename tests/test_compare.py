@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from harness import compare as cmp
-from harness.engine.results import T_SKIP
+from harness.definition.metrics import T_SKIP
 from semiactive.domain import DESIGNS, LAW_DESIGNS
 
 DURATION = 6.0
@@ -149,3 +149,13 @@ def test_the_psd_resolves_0_05_hz_below_2_hz(out):
     assert np.all(np.diff(f) > 0) and np.isfinite(p).all()
     # White noise of unit variance at 1 kHz: PSD 2e-3 (one-sided), in both estimates.
     assert math.isclose(float(np.mean(p[(f > 2.0) & (f < 400.0)])), 2e-3, rel_tol=0.1)
+
+
+def test_metrics_json_holds_only_the_catalogue_s_keys_in_its_order(out):
+    from harness.definition.metrics import BY_KEY
+    doc = json.loads((out[0] / "metrics.json").read_text())
+    order = list(BY_KEY)
+    for road, by_design in doc.items():
+        for design, m in by_design.items():
+            assert not [k for k in m if k not in BY_KEY], (road, design)
+            assert list(m) == sorted(m, key=order.index), (road, design)

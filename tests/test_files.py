@@ -20,7 +20,8 @@ from fmpy.util import read_csv
 from harness import runner
 from harness.__main__ import main
 from harness.definition.config import ConfigError
-from harness.engine.results import METRIC_SIGNALS, NonFiniteError, Result
+from harness.definition.metrics import METRIC_SIGNALS
+from harness.engine.results import NonFiniteError, Result
 from harness.definition.scenario import SEED_MAX, Scenario
 from harness.engine.files import OutputError, atomic_file, output_dir, remove_stale_temporaries
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore, run_key
@@ -89,6 +90,7 @@ WRITER = textwrap.dedent("""
     from harness import runner
     from harness.engine import results
     from harness.engine.results import Result
+    from harness.definition.metrics import METRIC_SIGNALS
     from harness.definition.scenario import Scenario
 
     out, stage = Path(sys.argv[1]), sys.argv[2]
@@ -114,8 +116,8 @@ WRITER = textwrap.dedent("""
             return dumps(data, **kw)
         runner.json.dumps = slow_dumps
     n = 3000
-    result = Result(np.arange(n + 1) * 1e-3, results.METRIC_SIGNALS,
-                    np.random.default_rng(1).normal(size=(n + 1, len(results.METRIC_SIGNALS))), {"steps": n})
+    result = Result(np.arange(n + 1) * 1e-3, METRIC_SIGNALS,
+                    np.random.default_rng(1).normal(size=(n + 1, len(METRIC_SIGNALS))), {"steps": n})
     runner.write_outputs(result, Scenario.from_data({"duration": 3.0}, "new run"), out)
 """)
 

@@ -16,7 +16,8 @@ from harness.__main__ import main
 from harness.definition.config import ConfigError
 from harness.engine.fmu import FmuError
 from harness.engine.master import Event, simulate
-from harness.engine.results import METRIC_SIGNALS, Result, write_csv
+from harness.definition.metrics import METRIC_SIGNALS
+from harness.engine.results import Result, write_csv
 from harness.definition.scenario import DESIGNS, Scenario
 from harness.definition.systems import load_system
 
@@ -262,7 +263,7 @@ def test_the_road_fmu_s_random_amplitudes_are_the_python_road_s(fmu_dir):
 
 
 def test_road_holding_metrics_of_the_cosimulation_equal_the_monolithic_loop_s(fmu_dir):
-    from harness.engine.results import metrics
+    from harness.definition.metrics import metrics
     s = Scenario.from_data({"duration": 3.0, "road": {"phase": "antiphase", "class": "D"}}, "test")
     cosim, ref = metrics(runner.run(s, fmu_dir), s.plant_params()), metrics(runner.reference(s), s.plant_params())
     keys = ("ay_meas_wd_rms", "tire_load_rms_front", "tire_load_rms_rear", "tire_tension_fraction_any")

@@ -7,8 +7,9 @@ import pytest
 
 from harness import runner
 from harness.definition.scenario import Scenario
-from harness.engine.results import (METRIC_SIGNALS, T_SKIP, Result, measured_lateral_acceleration, metrics,
-                                    road_and_wheel_heights, road_holding)
+from harness.definition.metrics import (METRIC_SIGNALS, T_SKIP, measured_lateral_acceleration, metrics,
+                                       road_and_wheel_heights, road_holding)
+from harness.engine.results import Result
 from semiactive.closed_loop import simulate
 from semiactive.controller import PassiveController
 from semiactive.iso2631 import weighted_rms

@@ -27,7 +27,7 @@ from harness.definition.config import ConfigError, Table, read_toml
 from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, start_values
 from harness.definition.systems import available_systems, is_structure_file, load_system
 from harness.engine.master import Event
-from harness.engine.results import METRIC_SIGNALS, T_SKIP
+from harness.definition.metrics import METRIC_SIGNALS, T_SKIP
 from harness.engine.system import SCHEMES, System, split
 
 #: Largest road seed: the Road FMU's ``seed`` is an fmi2Integer (32-bit signed), which

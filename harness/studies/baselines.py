@@ -21,7 +21,7 @@ from semiactive import baselines
 from semiactive.designs import CATALOGUE, PAPER_DESIGNS as H_INF
 from semiactive.domain import DEFAULT_SPEED, LAW_DESIGNS
 
-from harness.engine.results import T_SKIP
+from harness.definition.metrics import T_SKIP
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data
 from harness.studies.store import OK, run_key

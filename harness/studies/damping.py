@@ -13,7 +13,7 @@ import numpy as np
 
 from semiactive.domain import DEFAULT_SPEED
 
-from harness.engine.results import T_SKIP
+from harness.definition.metrics import T_SKIP
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data
 from harness.studies.study import figure, json_floats

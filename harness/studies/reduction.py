@@ -33,14 +33,16 @@ from semiactive.plant import DiscretePlant
 from semiactive.road import RoadInput, RoadProfile
 
 from harness.engine.master import step_count
-from harness.engine.results import T_SKIP
+from harness.definition.metrics import BY_KEY, T_SKIP
 from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
 from harness.studies.study import figure
 from harness.studies.verdicts import mean_ci
 
-#: The metric of each road phase: the other one is round-off there (docs/results.md).
-METRICS = {"coordinate": ("az_wk_rms", "a_z", "Wk"), "antiphase": ("ay_wd_rms", "a_y", "Wd")}
+#: The metric of each road phase, the closed loop's output it weights and its weighting
+#: (`harness.definition.metrics`): the other one is round-off there (docs/results.md).
+METRICS = {phase: (key, BY_KEY[key].signals[0].removeprefix("plant."), BY_KEY[key].weighting)
+           for phase, key in (("coordinate", "az_wk_rms"), ("antiphase", "ay_wd_rms"))}
 
 
 def loop_metric(controller: DiscreteController, phase: str, seed: int, duration: float,

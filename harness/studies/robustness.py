@@ -29,7 +29,7 @@ from semiactive.designs import PAPER_DESIGNS as H_INF, STYLES
 from semiactive.domain import DEFAULT_SPEED, DESIGNS, MATRIX_DESIGNS, PHASES
 
 from harness.compare import SAME_TOL_PERCENT
-from harness.engine.results import T_SKIP
+from harness.definition.metrics import BY_KEY, T_SKIP
 from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data, synthesis_spec
@@ -39,17 +39,23 @@ from harness.studies.verdicts import RULE, cell, combine, grade, mean_ci
 
 #: The metric each road is judged by (the other direction is round-off there).
 MAIN = {"coordinate": "az_wk_rms", "antiphase": "ay_wd_rms"}
-LABEL = {"coordinate": "Wk a_z", "antiphase": "Wd a_y"}
-#: The metrics of the tables, by road, with their labels, where the runs return them
-#: (the road-holding ones of `harness.engine.results.road_holding`).
+LABEL = {phase: BY_KEY[key].short for phase, key in MAIN.items()}
+
+
+def _column(key: str, unit: str | None = None) -> tuple[str, str]:
+    """(key, its short name from the catalogue with ``unit``, that of the catalogue if None)."""
+    m = BY_KEY[key]
+    unit = m.unit if unit is None else unit
+    return key, f"{m.short} [{unit}]" if unit not in ("", "–") else m.short
+
+
+#: The metrics of the tables, by road, with their labels (`harness.definition.metrics`), where
+#: the runs return them (the road-holding ones of `harness.definition.metrics.road_holding`).
 TABLE_METRICS = {
-    "coordinate": (("az_wk_rms", "Wk a_z [m/s²]"), ("tire_load_rms_front", "tire load RMS/static, front"),
-                   ("tire_load_rms_rear", "tire load RMS/static, rear"),
-                   ("tire_tension_fraction_any", "a tire in tension [% of time]")),
-    "antiphase": (("ay_wd_rms", "Wd a_y [m/s²]"), ("ay_meas_wd_rms", "Wd (a_y + g φ) [m/s²]"),
-                  ("tire_load_rms_front", "tire load RMS/static, front"),
-                  ("tire_load_rms_rear", "tire load RMS/static, rear"),
-                  ("tire_tension_fraction_any", "a tire in tension [% of time]")),
+    "coordinate": (_column("az_wk_rms"), _column("tire_load_rms_front"), _column("tire_load_rms_rear"),
+                   _column("tire_tension_fraction_any", "% of time")),
+    "antiphase": (_column("ay_wd_rms"), _column("ay_meas_wd_rms"), _column("tire_load_rms_front"),
+                  _column("tire_load_rms_rear"), _column("tire_tension_fraction_any", "% of time")),
 }
 #: Shares of time: shown in %, compared with passive by their difference (passive's is often 0).
 FRACTIONS = ("tire_tension_fraction_any",)

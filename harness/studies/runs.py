@@ -23,7 +23,8 @@ from semiactive.parameters import PlantParams
 
 from harness import compare, runner
 from harness.paths import FMU_SOURCES, ROOT
-from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
+from harness.definition.metrics import T_SKIP, finite_metrics
+from harness.engine.results import NonFiniteError
 from harness.definition.scenario import Scenario
 from harness.studies.store import OK, run_key
 
