@@ -71,8 +71,6 @@ def test_a_wrong_entry_is_refused_naming_the_design():
         Design("x", "x", "lqr")
     with pytest.raises(ValueError, match=r"design 'x': law is given for law designs only"):
         Design("x", "x", "law")
-    with pytest.raises(KeyError, match=r"design 'lqr' is not in the catalogue; allowed: passive, hinf_susp"):
-        designs.design("lqr")
 
 
 def test_compare_and_the_studies_draw_the_catalogue_s_styles():

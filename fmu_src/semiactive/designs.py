@@ -96,20 +96,6 @@ def names(kind: str | None = None) -> tuple[str, ...]:
     return tuple(d.name for d in CATALOGUE if kind is None or d.kind == kind)
 
 
-def design(name: str) -> Design:
-    """The entry of ``name``.
-
-    Raises
-    ------
-    KeyError
-        Naming the design and the allowed ones.
-    """
-    try:
-        return BY_NAME[name]
-    except KeyError:
-        raise KeyError(f"design {name!r} is not in the catalogue; allowed: {', '.join(BY_NAME)}") from None
-
-
 #: Label per design (figures, tables).
 LABELS = {d.name: d.label for d in CATALOGUE}
 #: Line style per drawn design, in catalogue order (the designs the figures draw).

@@ -3,7 +3,7 @@
 One `Metric` per key, in the order ``metrics.json`` holds them: its unit, the signals it
 is computed from, their weighting (ISO 2631-1 Wk, Wd or none), its window, the claim of
 docs/results.md it serves, what it means, and where it comes from (`SOURCES`). The
-computed ones carry their function of a `Run`; `metrics` evaluates them after the
+computed ones carry their function of `MetricInputs`; `metrics` evaluates them after the
 first `T_SKIP` seconds. Adding a metric is one entry here plus its code; ``compare``'s
 tables and docs/cosimulation.md's table of the keys (`markdown_table`) are read from it.
 
@@ -50,7 +50,7 @@ DOCS_FILE = "docs/cosimulation.md"
 COMMAND = f".venv/bin/python -m harness.definition.metrics --write {DOCS_FILE}"
 
 
-class Run:
+class MetricInputs:
     """What the metrics of one run share, each computed once: the result, the plant
     parameters, the step, the first sample of the window, the tire loads."""
 
@@ -109,7 +109,7 @@ class Metric:
     claims : tuple of str
         The claims of docs/results.md it serves ("C1" .. "C5").
     value : callable or None
-        Of a `Run`: its value (the computed ones).
+        Of `MetricInputs`: its value (the computed ones).
     label : str or None
         Its column in ``compare``'s tables (with the unit).
     direction : str or None
@@ -130,7 +130,7 @@ class Metric:
     weighting: str | None = None
     window: str = AFTER_SKIP
     claims: tuple[str, ...] = ()
-    value: Callable[[Run], float | None] | None = None
+    value: Callable[[MetricInputs], float | None] | None = None
     label: str | None = None
     direction: str | None = None
     table: str | None = None
@@ -145,7 +145,7 @@ class Metric:
 
 def _tension(wheel):
     """The share of samples in which wheel ``wheel`` (1..4; "any": at least one) is in tension."""
-    def value(run: Run) -> float:
+    def value(run: MetricInputs) -> float:
         tension = run.tires[2]
         return float(np.mean(tension.any(axis=1) if wheel == "any" else tension[:, wheel - 1]))
     return value
@@ -264,7 +264,7 @@ def road_holding(result: Result, p: PlantParams) -> dict:
         leave the road; with lift-off: is off the road), ``tire_tension_fraction_1`` .. ``_4``
         that of each wheel.
     """
-    run = Run(result, p)
+    run = MetricInputs(result, p)
     return {m.key: m.value(run) for m in COMPUTED if m.signals == TIRE_SIGNALS}
 
 
@@ -282,7 +282,7 @@ def metrics(result: Result, p: PlantParams) -> dict:
         accelerometer reads (`measured_lateral_acceleration`); the tire loads of
         `road_holding`; and the run facts of ``result.info``.
     """
-    run = Run(result, p)
+    run = MetricInputs(result, p)
     return {**{m.key: m.value(run) for m in COMPUTED}, **result.info}
 
 
