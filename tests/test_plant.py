@@ -4,10 +4,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from semiactive.parameters import DamperParams, PlantParams
-from semiactive.plant import (C_STATE, N_PLANT_STATES, PLANT_OUTPUT_INDEX, DiscretePlant,
-                              damper_rate, plant_rhs)
+from semiactive.plant import (C_CMD_HELD, C_STATE, DELTA_HELD, N_HELD, N_PLANT_STATES, N_WORK, PLANT_OUTPUT_INDEX,
+                              PLANT_OUTPUT_NAMES, PLANT_STATE, R_V_S, W_DF_D, W_F_D, W_HELD, W_PREDICTOR, W_Z_R,
+                              VEHICLE_STATE, Y_C, Y_F_D, Y_VEHICLE, Z_R_HELD, DiscretePlant, damper_rate, plant_rhs)
 from semiactive.road import RoadInput, RoadProfile
-from semiactive.vehicle import State, V_S_OUT, static_wheel_loads, vehicle_equations, vehicle_model
+from semiactive.vehicle import (INPUT_NAMES, OUTPUT_NAMES, State, V_S_OUT, static_wheel_loads, vehicle_equations,
+                                vehicle_model)
 
 DT = 1e-3   # s, the co-simulation exchange step
 
@@ -48,11 +50,42 @@ def test_step_agrees_with_a_tight_solve_ivp_solution(phase, name):
     for k in range(n):   # the inputs are constant within a step, so integrate step by step
         x = solve_ivp(plant_rhs, (0.0, DT), x, method="DOP853", rtol=1e-10, atol=1e-13,
                       args=(z_r[k], c_cmd[k], 0.0, lin, p)).y[:, -1]
-        F = -x[C_STATE] * (lin.C[V_S_OUT] @ x[:20])
+        F = -x[C_STATE] * (lin.C[V_S_OUT] @ x[VEHICLE_STATE])
         ref[k] = vehicle_equations(x[:20], z_r[k], F, 0.0, p)[1][lin.outputs.index(name)]
     # The bound; measured 0.3 % (docs/model.md §6).
     error = np.sqrt(np.mean((out(Y, name) - ref) ** 2) / np.mean(ref ** 2))
     assert error <= 0.01, f"{name}: relative RMS error {error:.2%}"
+
+
+def test_the_work_vector_and_the_outputs_are_where_their_names_say():
+    # w = [x, held inputs, F_d, dF_d], one block after the other and nothing else; the
+    # predictor's part is w without dF_d.
+    blocks = (PLANT_STATE, W_HELD, W_F_D, W_DF_D)
+    assert [b.start for b in blocks] == [0] + [b.stop for b in blocks[:-1]] and blocks[-1].stop == N_WORK
+    assert W_PREDICTOR == slice(0, W_DF_D.start) and PLANT_STATE.stop == N_PLANT_STATES
+    # The held inputs are the vehicle's inputs with the commands in the place of the forces.
+    held = list(INPUT_NAMES)
+    held[C_CMD_HELD] = [f"c_cmd{i}" for i in (1, 2, 3, 4)]
+    assert len(held) == N_HELD and held[Z_R_HELD] == ["z_r1", "z_r2", "z_r3", "z_r4"]
+    assert held[DELTA_HELD] == "delta_f"
+    assert PLANT_OUTPUT_NAMES[Y_VEHICLE] == OUTPUT_NAMES
+    assert PLANT_OUTPUT_NAMES[Y_F_D] + PLANT_OUTPUT_NAMES[Y_C] == PLANT_OUTPUT_NAMES[len(OUTPUT_NAMES):]
+    # A step writes what the names say: the held inputs (commands clamped), F_d = c * v_s,
+    # the F_d and c outputs.
+    p = PlantParams()
+    plant = DiscretePlant(p, DT)
+    assert plant._w.shape == (N_WORK,)
+    u = [0.01, -0.02, 0.005, 0.0, 1e5, 0.0, 1500.0, 1200.0, 0.001]
+    plant.step_held(list(u))
+    c_held = np.clip(u[4:8], p.damper.c_min, p.damper.c_max)
+    assert list(plant._w[W_HELD]) == [*u[:4], *c_held, u[8]] and list(plant._w[W_Z_R]) == u[:4]
+    # The step's result r = [x+, v_s+]; its v_s+ rows are those of the v_s outputs.
+    assert np.array_equal(plant._r[PLANT_STATE], plant.x)
+    assert np.array_equal(plant._w[W_F_D], plant.x[C_STATE] * plant._r[R_V_S])
+    v_s = [plant.y[PLANT_OUTPUT_INDEX[f"v_s{i}"]] for i in (1, 2, 3, 4)]
+    # (v_s Phi) w against v_s (Phi w): one product, associated otherwise, so a few ulps apart.
+    np.testing.assert_allclose(plant._r[R_V_S], v_s, rtol=1e-12)
+    assert np.array_equal(plant.y[Y_F_D], plant._w[W_F_D]) and np.array_equal(plant.y[Y_C], plant.x[C_STATE])
 
 
 def test_damper_command_is_clamped_and_lagged():

@@ -20,12 +20,15 @@ from scipy.linalg import expm
 
 from .domain import WHEELS
 from .parameters import PlantParams
-from .vehicle import (DELTA_IN, F_IN, F_Y, N_STATES, OUTPUT_INFO, OUTPUT_NAMES, V_S_OUT, Z_R_IN, Z_U,
-                      LinearModel, contact_road, static_wheel_loads, vehicle_model)
+from .vehicle import (DELTA_IN, F_IN, F_Y, INPUT_NAMES, N_STATES, OUTPUT_INFO, OUTPUT_NAMES, V_S_OUT, Z_R_IN,
+                      Z_U, LinearModel, contact_road, static_wheel_loads, vehicle_model)
 
-#: Damper lag states follow the 20 vehicle states.
-C_STATE = slice(N_STATES, N_STATES + 4)
-N_PLANT_STATES = N_STATES + 4
+N_WHEELS = len(WHEELS)
+#: The plant's state: the 20 vehicle states (`vehicle.State`), then the damper lag states.
+VEHICLE_STATE = slice(0, N_STATES)
+C_STATE = slice(N_STATES, N_STATES + N_WHEELS)
+N_PLANT_STATES = C_STATE.stop
+PLANT_STATE = slice(0, N_PLANT_STATES)
 #: Plant outputs: the vehicle's, then damper forces (c * v_s, > 0 resisting extension)
 #: and the damping coefficients after the lag.
 PLANT_OUTPUT_INFO = {
@@ -35,6 +38,28 @@ PLANT_OUTPUT_INFO = {
 }
 PLANT_OUTPUT_NAMES = tuple(PLANT_OUTPUT_INFO)
 PLANT_OUTPUT_INDEX = {name: i for i, name in enumerate(PLANT_OUTPUT_NAMES)}
+#: Rows of the plant outputs: the vehicle's (`vehicle.OUTPUT_NAMES`), F_d and c.
+Y_VEHICLE = slice(0, len(OUTPUT_NAMES))
+Y_F_D = slice(PLANT_OUTPUT_INDEX["F_d1"], PLANT_OUTPUT_INDEX["F_d4"] + 1)
+Y_C = slice(PLANT_OUTPUT_INDEX["c_1"], PLANT_OUTPUT_INDEX["c_4"] + 1)
+
+#: The nine inputs a step holds, the plant FMU's list [z_r1..4, c_cmd1..4, delta_f]: the
+#: vehicle's inputs (`vehicle.INPUT_NAMES`) with the coefficient commands in the place of
+#: the corner forces (the dampers make the forces from them).
+N_HELD = len(INPUT_NAMES)
+Z_R_HELD, C_CMD_HELD, DELTA_HELD = Z_R_IN, F_IN, DELTA_IN
+#: `DiscretePlant`'s work vector w = [x, held inputs, F_d, dF_d], also the order of the rows
+#: and columns of the matrix whose exponential gives the step; without dF_d (`W_PREDICTOR`)
+#: it is the predictor's. The step's result is r = [x+, v_s+] (`PLANT_STATE`, `R_V_S`).
+W_HELD = slice(N_PLANT_STATES, N_PLANT_STATES + N_HELD)
+W_Z_R = slice(W_HELD.start + Z_R_HELD.start, W_HELD.start + Z_R_HELD.stop)
+W_F_D = slice(W_HELD.stop, W_HELD.stop + N_WHEELS)
+W_DF_D = slice(W_F_D.stop, W_F_D.stop + N_WHEELS)
+W_PREDICTOR = slice(0, W_DF_D.start)
+N_WORK = W_DF_D.stop
+R_V_S = slice(N_PLANT_STATES, N_PLANT_STATES + N_WHEELS)
+#: The positions of the coefficient commands in the held inputs, for the step path's clamp.
+_C_CMD_POSITIONS = tuple(range(C_CMD_HELD.start, C_CMD_HELD.stop))
 
 
 def damper_rate(p: PlantParams) -> float:
@@ -48,10 +73,10 @@ def plant_rhs(t, x, z_r, c_cmd, delta_f, lin: LinearModel, p: PlantParams):
     The reference for the discretisation (tests integrate it with ``solve_ivp``).
     """
     c = x[C_STATE]
-    v_s = lin.C[V_S_OUT] @ x[:N_STATES]
+    v_s = lin.C[V_S_OUT] @ x[VEHICLE_STATE]
     F = -c * v_s
     u = np.concatenate([z_r, F, [delta_f]])
-    xdot = lin.A @ x[:N_STATES] + lin.B @ u
+    xdot = lin.A @ x[VEHICLE_STATE] + lin.B @ u
     cdot = damper_rate(p) * (np.clip(c_cmd, p.damper.c_min, p.damper.c_max) - c)
     return np.concatenate([xdot, cdot])
 
@@ -82,27 +107,27 @@ class DiscretePlant:
         # paper's linear tire, which also pulls (the step path is then the same as ever).
         self.tire_liftoff = p.tire_liftoff
         lin = vehicle_model(p)
-        n, nx = N_STATES, N_PLANT_STATES
+        nx = N_PLANT_STATES
         w = damper_rate(p)
         # Continuous augmented system: state (x, c); held inputs (z_r, c_target, delta_f);
         # first-order-hold input F_d = -F, the damper forces c * v_s.
         A = np.zeros((nx, nx))
-        A[:n, :n] = lin.A
-        A[C_STATE, C_STATE] = -w * np.eye(4)
-        B_hold = np.zeros((nx, 9))
-        B_hold[:n, 0:4] = lin.B[:, Z_R_IN]
-        B_hold[C_STATE, 4:8] = w * np.eye(4)
-        B_hold[:n, 8] = lin.B[:, DELTA_IN]
-        B_Fd = np.zeros((nx, 4))
-        B_Fd[:n] = -lin.B[:, F_IN]
+        A[VEHICLE_STATE, VEHICLE_STATE] = lin.A
+        A[C_STATE, C_STATE] = -w * np.eye(N_WHEELS)
+        B_hold = np.zeros((nx, N_HELD))
+        B_hold[VEHICLE_STATE, Z_R_HELD] = lin.B[:, Z_R_IN]
+        B_hold[C_STATE, C_CMD_HELD] = w * np.eye(N_WHEELS)
+        B_hold[VEHICLE_STATE, DELTA_HELD] = lin.B[:, DELTA_IN]
+        B_Fd = np.zeros((nx, N_WHEELS))
+        B_Fd[VEHICLE_STATE] = -lin.B[:, F_IN]
         # expm of [[A, B_hold, B_Fd, 0], [0, 0, 0, 0], [0, 0, 0, I/dt], [0, 0, 0, 0]] * dt
-        # gives Phi, the ZOH input matrices and the two FOH matrices (Gamma0, Gamma1).
-        m = 9 + 4 + 4
-        M = np.zeros((nx + m, nx + m))
-        M[:nx, :nx] = A
-        M[:nx, nx:nx + 9] = B_hold
-        M[:nx, nx + 9:nx + 13] = B_Fd
-        M[nx + 9:nx + 13, nx + 13:] = np.eye(4) / self.dt
+        # (rows and columns in the order of the work vector) gives Phi, the ZOH input
+        # matrices and the two FOH matrices (Gamma0, Gamma1).
+        M = np.zeros((N_WORK, N_WORK))
+        M[PLANT_STATE, PLANT_STATE] = A
+        M[PLANT_STATE, W_HELD] = B_hold
+        M[PLANT_STATE, W_F_D] = B_Fd
+        M[W_F_D, W_DF_D] = np.eye(N_WHEELS) / self.dt
         E = expm(M * self.dt)
         # The work vector w = [x, z_r, c_target, delta_f, F_d, dF_d]: the state, the held
         # inputs, the damper forces at the current state (the start of the next step's
@@ -110,30 +135,29 @@ class DiscretePlant:
         # One matrix maps it to the state at the end of the step and the stroke
         # velocities there: [x+, v_s+] = step @ w; without the dF_d columns it is the
         # predictor.
-        v_s = np.zeros((4, nx))
-        v_s[:, :n] = lin.C[V_S_OUT]
-        phi = E[:nx, :nx + 17]                 # [Phi, ZOH inputs, Gamma0, Gamma1]
+        v_s = np.zeros((N_WHEELS, nx))
+        v_s[:, VEHICLE_STATE] = lin.C[V_S_OUT]
+        phi = E[PLANT_STATE]                   # [Phi, ZOH inputs, Gamma0, Gamma1]
         self._step = np.ascontiguousarray(np.vstack([phi, v_s @ phi]))
-        self._predictor = np.ascontiguousarray(self._step[:, :nx + 13])   # without dF_d
+        self._predictor = np.ascontiguousarray(self._step[:, W_PREDICTOR])   # without dF_d
         self._v_s = v_s
         # The outputs from the work vector at the end of the step: the vehicle's, the
         # damper forces F_d and the coefficients c.
-        n_y = len(OUTPUT_NAMES)
-        out = np.zeros((len(PLANT_OUTPUT_NAMES), nx + 17))
-        out[:n_y, :n] = lin.C
-        out[:n_y, nx:nx + 4] = lin.D[:, Z_R_IN]        # tire deflections see the road
-        out[:n_y, nx + 9:nx + 13] = -lin.D[:, F_IN]
-        out[n_y:n_y + 4, nx + 9:nx + 13] = np.eye(4)
-        out[n_y + 4:, C_STATE] = np.eye(4)
+        out = np.zeros((len(PLANT_OUTPUT_NAMES), N_WORK))
+        out[Y_VEHICLE, VEHICLE_STATE] = lin.C
+        out[Y_VEHICLE, W_Z_R] = lin.D[:, Z_R_IN]        # tire deflections see the road
+        out[Y_VEHICLE, W_F_D] = -lin.D[:, F_IN]
+        out[Y_F_D, W_F_D] = np.eye(N_WHEELS)
+        out[Y_C, C_STATE] = np.eye(N_WHEELS)
         self._out = np.ascontiguousarray(out[[PLANT_OUTPUT_INDEX[name] for name in self.outputs]])
         self._c_min, self._c_max = p.damper.c_min, p.damper.c_max
-        self._w = np.zeros(nx + 17)
-        self._r = np.zeros(nx + 4)             # [x+, v_s+]
+        self._w = np.zeros(N_WORK)
+        self._r = np.zeros(R_V_S.stop)         # [x+, v_s+]
         # Views, made once (the step path writes through them).
-        self._held = self._w[nx:nx + 9]
-        self._F_d, self._dF_d = self._w[nx + 9:nx + 13], self._w[nx + 13:]
-        self._w_predictor = self._w[:nx + 13]
-        self._x, self._c, self._v = self._r[:nx], self._r[C_STATE], self._r[nx:]
+        self._held = self._w[W_HELD]
+        self._F_d, self._dF_d = self._w[W_F_D], self._w[W_DF_D]
+        self._w_predictor = self._w[W_PREDICTOR]
+        self._x, self._c, self._v = self._r[PLANT_STATE], self._r[C_STATE], self._r[R_V_S]
         self.y = np.zeros(len(self.outputs))
         if self.tire_liftoff:
             self._init_liftoff(A, B_hold, v_s)
@@ -143,12 +167,14 @@ class DiscretePlant:
         """The matrices of `_step_held_liftoff`: its road heights rise linearly over a
         step (first-order hold, as the damper forces), by the expm of
         [[A, B_r, 0], [0, 0, I/dt], [0, 0, 0]] * dt, whose corner block maps the rise."""
-        nx = N_PLANT_STATES
-        M = np.zeros((nx + 8, nx + 8))
-        M[:nx, :nx] = A
-        M[:nx, nx:nx + 4] = B_hold[:, 0:4]
-        M[nx:nx + 4, nx + 4:] = np.eye(4) / self.dt
-        gamma1 = expm(M * self.dt)[:nx, nx + 4:]
+        # Rows and columns: [x, road heights, their rise over the step].
+        road = slice(N_PLANT_STATES, N_PLANT_STATES + N_WHEELS)
+        rise = slice(road.stop, road.stop + N_WHEELS)
+        M = np.zeros((rise.stop, rise.stop))
+        M[PLANT_STATE, PLANT_STATE] = A
+        M[PLANT_STATE, road] = B_hold[:, Z_R_HELD]
+        M[road, rise] = np.eye(N_WHEELS) / self.dt
+        gamma1 = expm(M * self.dt)[PLANT_STATE, rise]
         self._step_road = np.ascontiguousarray(np.vstack([gamma1, v_s @ gamma1]))   # [x+, v_s+] per rise
         self._static = static_wheel_loads(self.p)
         self._lift = self._static / self.p.vehicle.K_t      # static tire deflections
@@ -160,7 +186,7 @@ class DiscretePlant:
         c = np.clip(np.asarray(self.p.damper.passive if damping is None else damping, float),
                     self._c_min, self._c_max)
         self._w[C_STATE] = c
-        self._held[4:8] = c
+        self._held[C_CMD_HELD] = c
         self._update_outputs()
 
     def with_step(self, dt: float) -> "DiscretePlant":
@@ -189,7 +215,7 @@ class DiscretePlant:
 
     @property
     def x(self) -> np.ndarray:
-        return self._w[:N_PLANT_STATES]
+        return self._w[PLANT_STATE]
 
     def step(self, z_r, c_cmd, delta_f: float = 0.0) -> None:
         """Advance by one step with inputs held: road heights z_r [m] (4), coefficient
@@ -200,7 +226,7 @@ class DiscretePlant:
         """`step` with the nine inputs in one list [z_r1..4, c_cmd1..4, delta_f], which it
         may change (the plant FMU's form: its inputs arrive as one list)."""
         lo, hi = self._c_min, self._c_max
-        for i in range(4, 8):
+        for i in _C_CMD_POSITIONS:
             c = u[i]
             u[i] = lo if c < lo else hi if c > hi else c
         self._held[:] = u
@@ -211,7 +237,7 @@ class DiscretePlant:
         np.multiply(self._c, self._v, out=dF_d)
         dF_d -= self._F_d
         np.dot(self._step, w, out=r)
-        w[:N_PLANT_STATES] = self._x
+        w[PLANT_STATE] = self._x
         np.multiply(self._c, self._v, out=self._F_d)
         np.dot(self._out, w, out=self.y)
 
@@ -227,13 +253,13 @@ class DiscretePlant:
         keep the geometric z_t = z_r - z_u.
         """
         lo, hi = self._c_min, self._c_max
-        for i in range(4, 8):
+        for i in _C_CMD_POSITIONS:
             c = u[i]
             u[i] = lo if c < lo else hi if c > hi else c
         self._held[:] = u
         w, r, dF_d = self._w, self._r, self._dF_d
-        z_r = np.array(u[:4])
-        felt = self._held[:4]                  # the held road heights, as the tires feel them
+        z_r = np.array(u[Z_R_HELD])
+        felt = self._held[Z_R_HELD]                  # the held road heights, as the tires feel them
         felt[:] = contact_road(z_r, w[Z_U], self._lift)
         np.dot(self._predictor, self._w_predictor, out=r)
         np.multiply(self._c, self._v, out=dF_d)
@@ -241,7 +267,7 @@ class DiscretePlant:
         rise = contact_road(z_r, r[Z_U], self._lift) - felt
         np.dot(self._step, w, out=r)
         r += self._step_road @ rise
-        w[:N_PLANT_STATES] = self._x
+        w[PLANT_STATE] = self._x
         felt[:] = z_r
         w[F_Y][self._static + self.p.vehicle.K_t * (z_r - w[Z_U]) <= 0.0] = 0.0
         np.multiply(self._c, self._v, out=self._F_d)
@@ -250,5 +276,5 @@ class DiscretePlant:
     def _update_outputs(self) -> None:
         """F_d and the outputs from the state (after a reset or a change of step)."""
         w = self._w
-        self._F_d[:] = w[C_STATE] * (self._v_s @ w[:N_PLANT_STATES])
+        self._F_d[:] = w[C_STATE] * (self._v_s @ w[PLANT_STATE])
         np.dot(self._out, w, out=self.y)
