@@ -17,6 +17,7 @@ import pytest
 from distributed import Client
 
 from harness import studies
+from harness.studies import runs
 from harness.engine.results import NonFiniteError, Result
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore
 from harness.studies import (Comparison, Damping, FrequencyResponse, Kw2, add_arguments, antiphase_response,
@@ -144,7 +145,7 @@ def test_a_run_with_non_finite_signals_fails_naming_them(monkeypatch):
         values = np.zeros((2001, 4))
         values[700:, 1] = math.nan
         return Result(np.arange(2001) * 1e-3, ("plant.a_z", "plant.a_y", "plant.a_phi", "plant.phi"), values)
-    monkeypatch.setattr(studies.runner, "run", nan_run)
+    monkeypatch.setattr(runs.runner, "run", nan_run)        # where run_one calls it
     with pytest.raises(NonFiniteError, match=r"plant\.a_y = nan from t = 0\.7 s"):
         run_one(scenario_data("antiphase", 2.0), "unused")
 

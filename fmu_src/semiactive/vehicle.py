@@ -103,7 +103,6 @@ OUTPUT_INFO = {
     **{f"F_y{i}": ("N", f"{w} tire side force (Eqs. 3-5), > 0 to the left") for i, w in enumerate(WHEEL_NAMES, 1)},
 }
 assert tuple(OUTPUT_INFO) == OUTPUT_NAMES
-A_Z_OUT = slice(OUTPUT_INDEX["a_z1"], OUTPUT_INDEX["a_z4"] + 1)
 V_S_OUT = slice(OUTPUT_INDEX["v_s1"], OUTPUT_INDEX["v_s4"] + 1)
 
 

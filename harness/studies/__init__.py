@@ -10,8 +10,6 @@ below it (structure, definition, engine, the model package `semiactive`),
 controller FMUs); never the command line. A co-simulation task imports neither control
 nor slycot: `semiactive.synthesis` is imported only where a synthesis is made or specified.
 """
-from harness import runner     # noqa: F401 -- ``studies.runner``: the runner the co-simulations call
-
 from harness.studies.runs import (ROLL_SIGNALS, TASKS, UpstreamError, compare_run, controller_fmu, cosim_run,
                                   cosim_spec, run_one, scenario_data, synthesis_spec, synthesize_run)
 from harness.studies.faults import ClusterFault
