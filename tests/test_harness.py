@@ -19,6 +19,7 @@ from harness.engine.master import Event, simulate
 from harness.engine.results import METRIC_SIGNALS, Result, write_csv
 from harness.definition.scenario import DESIGNS, Scenario
 from harness.definition.systems import load_system
+from harness.engine.system import SCHEMES
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -72,6 +73,12 @@ def test_jacobi_cosimulation_equals_the_monolithic_jacobi_loop(fmu_dir):
     jacobi, seidel = (runner.run(scenarios[1], fmu_dir, scheme=s) for s in ("jacobi", "gauss-seidel"))
     scale = np.max(np.abs(seidel["plant.a_y"]))
     assert np.max(np.abs(jacobi["plant.a_y"] - seidel["plant.a_y"])) > 1e-4 * scale
+
+
+def test_the_master_s_docstring_names_every_scheme_it_runs():
+    # simulate runs the system's scheme, whichever of SCHEMES; its summary says so.
+    summary = simulate.__doc__.split("Parameters")[0]
+    assert [scheme for scheme in SCHEMES if scheme not in summary.lower()] == []
 
 
 def test_road_and_plant_equal_the_monolithic_loop(fmu_dir):

@@ -333,7 +333,10 @@ def simulate(system: System, fmu_dir, stop_time: float, *, start_time: float = 0
              events=(), progress: bool = False, on_rows=None) -> Result:
     # long: the 1 ms step loop and its set-up stay in one function: a call per step
     # costs more than the FMI calls it would organise (docs/performance.md).
-    """Co-simulate ``system`` from ``start_time`` to ``stop_time`` with the Gauss-Seidel master.
+    """Co-simulate ``system`` from ``start_time`` to ``stop_time`` in the system's coupling scheme.
+
+    ``system.scheme`` (`harness.engine.system.SCHEMES`) is "gauss-seidel" (the default) or
+    "jacobi"; the module docstring says what each does in a macro step.
 
     Parameters
     ----------
