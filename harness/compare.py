@@ -31,28 +31,21 @@ from scipy.signal import welch
 
 from harness import runner
 from harness.paths import SCENARIOS_DIR
-from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
+from harness.definition.metrics import T_SKIP, finite_metrics
+from harness.definition import metrics as catalogue
+from harness.engine.results import NonFiniteError
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
+from semiactive.designs import LABELS, PAPER_DESIGNS, STYLES
 from harness.structure import scenario_file
 from semiactive.domain import DESIGNS, LAW_DESIGNS
 from harness.engine.files import atomic_file, output_dir, write_atomic
 
 log = logging.getLogger(__name__)
 ROADS = ("coordinate", "antiphase")
-LABELS = {"passive": "passive (non control)", "hinf_susp": "H∞ with susp. model",
-          "hinf_nosusp": "H∞ without susp. model", "skyhook": "skyhook (simple law)",
-          "sh_add": "SH-ADD (simple law)", "hinf_susp_reduced": "H∞ with susp. model, reduced order",
-          "hinf_nosusp_reduced": "H∞ without susp. model, reduced order"}
-#: Line style per design, so that designs lying on top of each other stay visible: the
-#: later ones are drawn over the earlier ones with gaps (dashed, dotted).
-STYLES = {"passive": {"color": "black", "linestyle": "-", "lw": 1.1},
-          "hinf_susp": {"color": "tab:red", "linestyle": "--", "lw": 1.1},
-          "hinf_nosusp": {"color": "tab:blue", "linestyle": ":", "lw": 1.4},
-          "skyhook": {"color": "tab:green", "linestyle": "-.", "lw": 0.9},
-          "sh_add": {"color": "tab:orange", "linestyle": (0, (5, 2, 1, 2, 1, 2)), "lw": 0.9}}
-#: The designs the figures draw: not the reduced-order ones, which lie within 1 % of their
-#: full designs (docs/controller.md) and would hide them; metrics.md has their rows.
+#: The designs the figures draw, those with a line style in the catalogue (`semiactive.designs`):
+#: not the reduced-order ones, which lie within 1 % of their full designs (docs/controller.md)
+#: and would hide them; metrics.md has their rows.
 PLOTTED = tuple(STYLES)
 #: The figures by paper figure number.
 FIGURES = {16: "fig16_time_histories.png", 17: "fig17_lissajous.png", 18: "fig18_psd.png"}
@@ -69,19 +62,14 @@ PSD_LOW_SEGMENT_S = 1.0 / PSD_LOW_BIN_HZ
 NPERSEG = 4096
 PSD_BAND_HZ = (0.2, 50.0)
 
-#: The metrics table: key, label with unit, direction.
-METRICS = (("az_wk_rms", "Wk-weighted RMS of a_z [m/s²]", "vertical"),
-           ("ay_wd_rms", "Wd-weighted RMS of a_y [m/s²]", "lateral"),
-           ("az_rms", "RMS of a_z [m/s²]", "vertical"),
-           ("ay_rms", "RMS of a_y [m/s²]", "lateral"))
-RUN_FACTS = (("steps", "steps"), ("wall_time_s", "wall time [s]"))
-TABLE_KEYS = tuple(k for k, _, _ in METRICS) + tuple(k for k, _ in RUN_FACTS)
+#: The metrics table: key, label with unit, direction (`harness.definition.metrics`, table "ride").
+METRICS = tuple((m.key, m.label, m.direction) for m in catalogue.table("ride"))
+#: ... its run facts: key, label.
+RUN_FACTS = tuple((m.key, m.label) for m in catalogue.table("facts"))
 #: The road-holding table (docs/model.md §11): key, label with unit, direction (None: both
 #: roads excite it); then the shares of time in tension, without a change against passive (often 0).
-ROAD_HOLDING = (("ay_meas_wd_rms", "Wd-weighted RMS of a_y + g·φ, body-fixed sensor [m/s²]", "lateral"),
-                *((f"tire_load_rms_{a}", f"RMS of dynamic / static tire load, {a} [–]", None) for a in ("front", "rear")))
-TENSION = tuple((f"tire_tension_fraction_{w}", f"{'any tire' if w == 'any' else f'wheel {w}'} in tension [share of time]")
-                for w in ("any", 1, 2, 3, 4))
+ROAD_HOLDING = tuple((m.key, m.label, m.direction) for m in catalogue.table("road holding"))
+TENSION = tuple((m.key, m.label) for m in catalogue.table("tension"))
 #: The direction a road does not excite: its CoG acceleration cancels by symmetry.
 SYMMETRY_ZERO = {"coordinate": "lateral", "antiphase": "vertical"}
 #: ... and is shown as zero when below this fraction of the same metric on the other road.
@@ -384,9 +372,10 @@ def _difference_percent(results, road, name) -> float:
     return 100.0 * float(np.sqrt(np.mean(diff ** 2)) / np.sqrt(np.mean(rs["passive"][name][keep] ** 2)))
 
 
-#: The paper's two designs, whose claims are checked; the simple laws (LAW_DESIGNS) run in the
-#: tables and figures only (the baselines study sets them against these on many roads).
-H_INF = ("hinf_susp", "hinf_nosusp")
+#: The paper's two designs, whose claims are checked (`semiactive.designs.PAPER_DESIGNS`); the
+#: simple laws (LAW_DESIGNS) run in the tables and figures only (the baselines study sets them
+#: against these on many roads).
+H_INF = PAPER_DESIGNS
 
 
 def _coordinate_claims(results, table) -> dict:

@@ -16,9 +16,11 @@ from harness.__main__ import main
 from harness.definition.config import ConfigError
 from harness.engine.fmu import FmuError
 from harness.engine.master import Event, simulate
-from harness.engine.results import METRIC_SIGNALS, Result, write_csv
+from harness.definition.metrics import METRIC_SIGNALS
+from harness.engine.results import Result, write_csv
 from harness.definition.scenario import DESIGNS, Scenario
 from harness.definition.systems import load_system
+from harness.engine.system import SCHEMES
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -72,6 +74,12 @@ def test_jacobi_cosimulation_equals_the_monolithic_jacobi_loop(fmu_dir):
     jacobi, seidel = (runner.run(scenarios[1], fmu_dir, scheme=s) for s in ("jacobi", "gauss-seidel"))
     scale = np.max(np.abs(seidel["plant.a_y"]))
     assert np.max(np.abs(jacobi["plant.a_y"] - seidel["plant.a_y"])) > 1e-4 * scale
+
+
+def test_the_master_s_docstring_names_every_scheme_it_runs():
+    # simulate runs the system's scheme, whichever of SCHEMES; its summary says so.
+    summary = simulate.__doc__.split("Parameters")[0]
+    assert [scheme for scheme in SCHEMES if scheme not in summary.lower()] == []
 
 
 def test_road_and_plant_equal_the_monolithic_loop(fmu_dir):
@@ -262,7 +270,7 @@ def test_the_road_fmu_s_random_amplitudes_are_the_python_road_s(fmu_dir):
 
 
 def test_road_holding_metrics_of_the_cosimulation_equal_the_monolithic_loop_s(fmu_dir):
-    from harness.engine.results import metrics
+    from harness.definition.metrics import metrics
     s = Scenario.from_data({"duration": 3.0, "road": {"phase": "antiphase", "class": "D"}}, "test")
     cosim, ref = metrics(runner.run(s, fmu_dir), s.plant_params()), metrics(runner.reference(s, fmu_dir), s.plant_params())
     keys = ("ay_meas_wd_rms", "tire_load_rms_front", "tire_load_rms_rear", "tire_tension_fraction_any")
