@@ -37,6 +37,7 @@ from harness.engine.results import NonFiniteError
 from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
 from semiactive.designs import LABELS, PAPER_DESIGNS, STYLES
+from harness.structure import scenario_file
 from semiactive.domain import DESIGNS, LAW_DESIGNS
 from harness.engine.files import atomic_file, output_dir, write_atomic
 
@@ -126,7 +127,8 @@ def scenarios(fmu_dir, duration: float | None = 20.0, seed: int | None = 1, scen
     fixed = {**({} if duration is None else {"duration": duration}), **({} if seed is None else {"road.seed": seed})}
     designs, runs = available_designs(fmu_dir), {}
     for road in ROADS:
-        base = Scenario.load(scenario if scenario is not None else SCENARIOS_DIR / f"paper_{road}.toml")
+        base = Scenario.load(scenario if scenario is not None else SCENARIOS_DIR / f"paper_{road}.toml",
+                             scenario_file)
         phase = {"road.phase": road} if scenario is not None else {}
         for design in designs:
             s = base.with_overrides({**overrides, **phase, "design": design, **fixed})
