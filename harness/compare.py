@@ -74,14 +74,20 @@ SYMMETRY_ZERO = {"coordinate": "lateral", "antiphase": "vertical"}
 #: ... and is shown as zero when below this fraction of the same metric on the other road.
 SYMMETRY_TOL = 1e-9
 ZERO_CELL = "0 (by symmetry)"
-#: Two controllers' RMS values are "equal" within this share of the passive value [%].
+#: Two controllers' RMS values are "equal" within this share of the passive value [%]: this
+#: project's choice (the paper gives no tolerance), and the margin of every study verdict
+#: (`harness.studies.verdicts.MARGIN_PERCENT`).
 SAME_TOL_PERCENT = 1.0
 #: Two controllers' histories "differ" (paper Sec. 4.2) when the RMS of their difference
 #: exceeds this share of the passive design's RMS [%]; below it there is "few difference".
+#: This project's choice: the paper says "few difference" / "differences" without a size.
 HISTORY_TOL_PERCENT = 5.0
 #: A PSD counts as reduced where its band mean is below this share of passive's (−1.5 dB);
-#: closer to passive it is "about equal".
+#: closer to passive it is "about equal". This project's choice: the paper reads its Fig. 18 by eye.
 REDUCED_RATIO = 0.7
+#: What the claims table says of its verdicts: each is one road realisation, with no interval.
+ONE_REALISATION = ("one realisation, no interval: not graded by the rule of `harness.studies.verdicts` "
+                   "(the robustness study grades C1, C4, C5 over 20)")
 #: PSD bands of the claims [Hz] (docs/results.md).
 BODY_BAND = (1.0, 1.5)       # body's vertical resonance
 HEAD_BAND = (4.0, 8.0)       # head's vertical resonance
@@ -516,7 +522,7 @@ def _table(table: dict, metrics=METRICS, facts=RUN_FACTS, answers: bool = True) 
 
 
 def _claims_table(found: dict) -> str:
-    lines = ["| claim | paper | here | verdict | rule |", "|---|---|---|---|---|"]
+    lines = [f"| claim | paper | here | verdict on this run ({ONE_REALISATION}) | rule |", "|---|---|---|---|---|"]
     lines += [f"| {cid} | {c['claim']} | {c['here']} | **{c['verdict']}** | {c['rule']} |"
               for cid, c in found.items()]
     return "\n".join(lines) + "\n"
@@ -543,9 +549,10 @@ def _markdown(table, found, results, duration, seed) -> str:
         _table(table, ROAD_HOLDING, TENSION, answers=False),
         "## The paper's claims", "",
         "Verdicts as in docs/results.md (**reproduced**, **partly reproduced**, **not reproduced**, "
-        "**not checkable**), decided by the stated rule from this run: one road realisation "
-        "(`python -m harness study robustness` grades them on 20 at four speeds, docs/results.md "
-        "\"Robustness\"). PSDs: as in Fig. 18 "
+        "**not checkable**), decided by the stated rule (its tolerances this project's choice, none the "
+        "paper's) from this run: one road realisation, no interval, so not a verdict of the rule of "
+        "`harness.studies.verdicts` (`python -m harness study robustness` grades them on 20 at four speeds, "
+        "docs/results.md \"Robustness\"). PSDs: as in Fig. 18 "
         f"(below {par['split_hz']:g} Hz one Hann segment of {par['low_segment_s']:g} s on a "
         f"{par['low_bin_hz']:.3g} Hz grid, above it {par['high_nperseg']}-sample Welch segments).", "",
         _claims_table(found),

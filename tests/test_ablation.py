@@ -125,3 +125,29 @@ def test_a_variant_without_a_controller_is_reported_failed_and_the_others_graded
     assert bad["ratio"]["n"] == 0 and bad["ratio"]["holds"] is None and bad["failed_cosims"] == 3
     assert bad["synthesis"]["hinf_susp"] == {**bad["synthesis"]["hinf_susp"], "ok": False, "error": "none"}
     assert "| no_force_lag |" in summary and "failed / 1.0" in summary and "not gradable" in summary
+
+
+def test_the_ratio_is_graded_with_the_margin_and_the_sizes_say_whose_they_are(tmp_path):
+    # Issue 20: a ratio above 1 by less than the 1 % margin is "not shown", not "reversed"
+    # (the grading had margin 0). Records made by hand: ratio per realisation given.
+    from harness.studies.execute import Execution, record
+    from harness.studies.store import OK
+
+    study = replace(Ablation().quick(), variants=("baseline", "no_force_lag"), coordinate=False)
+    ratios = {"baseline": (1.004, 1.005, 1.006), "no_force_lag": (1.020, 1.021, 1.022)}
+    runs = Execution()
+    for v in study.variants:
+        for d, k in DESIGNS:
+            syn = study.synthesis(v, d, k)
+            runs.records[run_key(syn)] = record(syn, status=OK, result={"gamma": 1.0, "order": 1, "loop_radius": 0.5,
+                                                                        "unstable_poles": 0, "fastest_pole_hz": 1.0})
+            for s, r in zip(study.seeds, ratios[v]):
+                spec = study.spec(v, d, k, s)
+                runs.records[run_key(spec)] = record(spec, status=OK, result={"ay_wd_rms": r if d == "hinf_susp" else 1.0})
+    results, summary = study.report(runs, tmp_path)
+    inside, beyond = results["variants"]["baseline"], results["variants"]["no_force_lag"]
+    assert 1.0 < inside["ratio"]["low"] < 1.01 and inside["ratio"]["contradicted"] is False   # inside the 1 %
+    assert inside["ratio"]["word"] == "not shown"
+    assert beyond["ratio"]["low"] > 1.01 and beyond["ratio"]["word"] == "reversed"
+    assert "| baseline |" in summary and "| not shown | not shown |" in summary
+    assert "≥ 5 %, this project's size" in summary and "claim (CI < 0.99)" in summary

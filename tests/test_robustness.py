@@ -38,23 +38,23 @@ def test_a_claim_holds_in_a_cell_only_when_its_interval_excludes_no_effect():
     clear = -5.0 + rng.normal(0.0, 1.0, 20)               # a real reduction
     none = rng.normal(0.0, 1.0, 20)                       # no effect: noise around zero
     opposite = 5.0 + rng.normal(0.0, 1.0, 20)
-    assert grade({"a": clear, "b": clear - 1}, "below")["verdict"] == REPRODUCED
-    partly = grade({"10 m/s": clear, "33.3 m/s": none}, "below")
+    assert grade({"a": clear, "b": clear - 1}, "below", 0.0)["verdict"] == REPRODUCED
+    partly = grade({"10 m/s": clear, "33.3 m/s": none}, "below", 0.0)
     assert partly["verdict"] == PARTLY and partly["holds_in"] == ["10 m/s"]
     assert not partly["cells"]["33.3 m/s"]["contradicted"]
-    against = grade({"x": opposite}, "below")
+    against = grade({"x": opposite}, "below", 0.0)
     assert against["verdict"] == NOT_REPRODUCED and against["cells"]["x"]["contradicted"]
-    assert against["cells"]["x"]["fraction"] == 0.0 and grade({"x": clear}, "below")["cells"]["x"]["fraction"] == 1.0
-    assert grade({"x": opposite}, "above")["verdict"] == REPRODUCED
+    assert against["cells"]["x"]["fraction"] == 0.0 and grade({"x": clear}, "below", 0.0)["cells"]["x"]["fraction"] == 1.0
+    assert grade({"x": opposite}, "above", 0.0)["verdict"] == REPRODUCED
     # Most realisations on the claimed side is not enough: the mean's interval decides.
     mostly = np.array([-1.0] * 14 + [3.0] * 6)
-    assert cell(mostly, "below")["fraction"] == 0.7 and not cell(mostly, "below")["holds"]
+    assert cell(mostly, "below", 0.0)["fraction"] == 0.7 and not cell(mostly, "below", 0.0)["holds"]
 
 
 def test_an_effect_inside_the_margin_does_not_count_either_way():
     rng = np.random.default_rng(5)
     small = -0.3 + rng.normal(0.0, 0.05, 20)          # real, but smaller than the 1 % that counts
-    assert cell(small, "below")["holds"] and not cell(small, "below", 1.0)["holds"]
+    assert cell(small, "below", 0.0)["holds"] and not cell(small, "below", 1.0)["holds"]
     assert cell(small, "below", 1.0)["contradicted"] is False and cell(small, "below", 1.0)["fraction"] == 0.0
     assert cell(-small, "above", 1.0)["holds"] is False and cell(small - 2.0, "above", 1.0)["contradicted"]
     assert cell(small, "within", 1.0)["holds"]        # "equal" and "better" cannot both hold
@@ -72,13 +72,13 @@ def test_a_claim_of_no_difference_needs_its_interval_inside_the_band():
     with pytest.raises(ValueError, match="tolerance"):
         cell(tight, "within", 0.0)
     with pytest.raises(ValueError, match="sense"):
-        cell(tight, "smaller")
+        cell(tight, "smaller", 1.0)
 
 
 def test_cells_without_two_realisations_are_not_graded_and_parts_combine():
-    g = grade({"ok": [-3.0, -2.0, -2.5], "one run left": [math.nan, -1.0, math.nan]}, "below")
+    g = grade({"ok": [-3.0, -2.0, -2.5], "one run left": [math.nan, -1.0, math.nan]}, "below", 0.0)
     assert g["verdict"] == REPRODUCED and g["not_gradable"] == ["one run left"]
-    assert grade({"none": [math.nan] * 3}, "below")["verdict"] == NOT_CHECKABLE
+    assert grade({"none": [math.nan] * 3}, "below", 0.0)["verdict"] == NOT_CHECKABLE
     assert combine([REPRODUCED, REPRODUCED]) == REPRODUCED
     assert combine([REPRODUCED, NOT_REPRODUCED]) == PARTLY
     assert combine([NOT_REPRODUCED, NOT_REPRODUCED, NOT_CHECKABLE]) == NOT_REPRODUCED

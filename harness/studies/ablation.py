@@ -26,7 +26,7 @@ from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data, synthesis_spec
 from harness.studies.store import OK
 from harness.studies.study import figure
-from harness.studies.verdicts import cell, mean_ci
+from harness.studies.verdicts import MARGIN_PERCENT, mean_ci, shifted_cell, verdict_word
 
 
 @dataclass(frozen=True)
@@ -62,11 +62,11 @@ VARIANTS = {
     "eq4_printed": Variant("Eq. 4 sign as printed, K_C/(1 − K_C K_SF) (model.md §2; design model and plant)",
                            plant=(("compliance_sign", -1.0),)),
 }
-def below(values, bound: float) -> dict:
-    """`harness.studies.verdicts.cell` of the claim "values < bound" (graded on values - bound,
-    so its interval and ``fraction`` are those of the values below the bound), in the values' terms."""
-    c = cell(np.asarray(values, dtype=float) - bound, "below")
-    return {**c, "mean": c["mean"] + bound, "low": c["low"] + bound, "high": c["high"] + bound, "bound": bound}
+#: The sizes graded besides the claim itself, as fractions of the reference (the design without the
+#: suspension model; passive for the vertical claim). The paper states no size for either claim
+#: ("can reduce"): both are this project's choice, graded by the rule with the size as the margin.
+LATERAL_SIZE = 0.05
+VERTICAL_SIZE = 0.10
 
 
 #: The two designs compared by the claim and their K_w2 (paper Sec. 4.1).
@@ -127,14 +127,14 @@ class Ablation:
         synth = {d: runs.get(self.synthesis(variant, d, k)) for d, k in DESIGNS}
         ay = {d: self.values(runs, variant, d, k, "antiphase", "ay_wd_rms") for d, k in DESIGNS}
         ratio = ay["hinf_susp"] / ay["hinf_nosusp"]
-        out = {"what": VARIANTS[variant].what, "ratio": below(ratio, 1.0),
-               "ratio_5pct": below(ratio, 0.95), "ratios": ratio,
+        out = {"what": VARIANTS[variant].what, "ratio": shifted_cell(ratio, 1.0, "below", MARGIN_PERCENT / 100),
+               "ratio_5pct": shifted_cell(ratio, 1.0, "below", LATERAL_SIZE), "ratios": ratio,
                "ay_wd_rms": {d: dict(zip(("mean", "low", "high", "n"), mean_ci(a))) for d, a in ay.items()},
                "failed_cosims": int(sum((~np.isfinite(a)).sum() for a in ay.values())), "synthesis": {}}
-        if self.coordinate:     # the paper's vertical claim: each design >= 10 % below passive
+        if self.coordinate:     # the vertical claim at this project's size: each design >= 10 % below passive
             passive = self.values(runs, variant, "passive", None, "coordinate", "az_wk_rms")
-            out["vertical"] = {d: below(self.values(runs, variant, d, k, "coordinate", "az_wk_rms") / passive, 0.9)
-                               for d, k in DESIGNS}
+            out["vertical"] = {d: shifted_cell(self.values(runs, variant, d, k, "coordinate", "az_wk_rms") / passive,
+                                               1.0, "below", VERTICAL_SIZE) for d, k in DESIGNS}
         for d, rec in synth.items():
             ok = rec["status"] == OK
             res = rec["result"] if ok else {}
@@ -142,7 +142,7 @@ class Ablation:
                                    **{n: res.get(n) for n in ("gamma", "order", "loop_radius", "unstable_poles",
                                                                "fastest_pole_hz")}}
         if baseline is not None:
-            out["change"] = below(ratio - baseline, 0.0)
+            out["change"] = shifted_cell(ratio - baseline, 0.0, "below", MARGIN_PERCENT / 100)
         return out
 
     def report(self, runs: Execution, out: Path) -> tuple[dict, str]:
@@ -170,31 +170,32 @@ class Ablation:
         def ci(c, fmt=".3f"):
             return "—" if c["n"] < 2 else f"{c['mean']:{fmt}} [{c['low']:{fmt}}, {c['high']:{fmt}}]"
 
-        def verdict(c, other="reversed"):
-            if c["holds"] is None:
-                return "not gradable"
-            return "holds" if c["holds"] else (other if c["contradicted"] else "not shown")
-
+        m = MARGIN_PERCENT / 100
         rows = ["| variant | what changes | γ with / without | loop stable | ratio with/without, mean [95 % CI] "
-                "| fraction < 1 | n | claim (CI < 1) | ≥ 5 % (CI < 0.95) | change vs baseline [95 % CI] |",
+                f"| fraction < 1 | n | claim (CI < {1 - m:g}) | ≥ {100 * LATERAL_SIZE:g} %, this project's size "
+                f"(CI < {1 - LATERAL_SIZE:g}) | change vs baseline [95 % CI] |",
                 "|---|---|---|---|---|---|---|---|---|---|"]
-        vertical = ["| variant | Wk a_z hinf_susp / passive | Wk a_z hinf_nosusp / passive | ≥ 10 % (CI < 0.9), "
-                    "with / without |", "|---|---|---|---|"]
+        vertical = ["| variant | Wk a_z hinf_susp / passive | Wk a_z hinf_nosusp / passive | "
+                    f"≥ {100 * VERTICAL_SIZE:g} %, this project's size (CI < {1 - VERTICAL_SIZE:g}), with / without |",
+                    "|---|---|---|---|"]
         for v, r in results["variants"].items():
             s = r["synthesis"]
             gam = " / ".join(f"{s[d]['gamma']:.1f}" if s[d]["ok"] else "failed" for d, _ in DESIGNS)
             stable = " / ".join("—" if not s[d]["ok"] else ("yes" if s[d]["loop_radius"] < 1 else "no")
                                 for d, _ in DESIGNS)
             c = r["ratio"]
-            frac = "—" if c["n"] == 0 else f"{c['fraction']:.2f}"
+            x = [x for x in r["ratios"] if x is not None]     # the share of roads with a ratio < 1, no margin
+            frac = "—" if not x else f"{np.mean(np.array(x) < 1):.2f}"
             change = ci(r["change"], "+.3f") if "change" in r else ""
-            rows.append(f"| {v} | {r['what']} | {gam} | {stable} | {ci(c)} | {frac} | {c['n']} | {verdict(c)} "
-                        f"| {verdict(r['ratio_5pct'], 'excluded')} | {change} |")
+            rows.append(f"| {v} | {r['what']} | {gam} | {stable} | {ci(c)} | {frac} | {c['n']} | {verdict_word(c)} "
+                        f"| {verdict_word(r['ratio_5pct'])} | {change} |")
             if "vertical" in r:
                 w = r["vertical"]
                 vertical.append(f"| {v} | {ci(w['hinf_susp'])} | {ci(w['hinf_nosusp'])} | "
-                                f"{verdict(w['hinf_susp'], 'excluded')} / {verdict(w['hinf_nosusp'], 'excluded')} |")
-        head = (f"Class C road, random ISO 8608 amplitudes and phases, seeds {self.seeds[0]}–{self.seeds[-1]} "
+                                f"{verdict_word(w['hinf_susp'])} / {verdict_word(w['hinf_nosusp'])} |")
+        head = (f"Verdicts by the rule of `harness.studies.verdicts` (the 95 % interval beyond the margin: "
+                f"{MARGIN_PERCENT:g} % of the reference for the claim, the size for a size). Class C road, random "
+                f"ISO 8608 amplitudes and phases, seeds {self.seeds[0]}–{self.seeds[-1]} "
                 f"({len(self.seeds)} realisations), {self.duration:g} s at {self.speed:g} m/s; hinf_susp (K_w2 4000) "
                 "against hinf_nosusp (K_w2 6000), both designed and run with the variant. Figure: `ablation.png`.")
         return "\n".join([head, "", "Antiphase road, Wd a_y:", "", *rows,

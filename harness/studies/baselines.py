@@ -26,7 +26,7 @@ from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data
 from harness.studies.store import OK, run_key
 from harness.studies.study import figure
-from harness.studies.verdicts import mean_halfwidth
+from harness.studies.verdicts import MARGIN_PERCENT, mean_halfwidth, word_of
 
 #: The tuning parameter of each law (a HinfController parameter, scenario key controller.NAME),
 #: its first in the catalogue (`semiactive.designs`).
@@ -50,6 +50,13 @@ def mean_ci(x) -> tuple[float, float]:
 
 def _cell(m: tuple[float, float], digits: int = 4) -> str:
     return f"{m[0]:.{digits}f} ± {m[1]:.{digits}f}" if math.isfinite(m[0]) else "failed"
+
+
+def _ratio_cell(m: tuple[float, float]) -> str:
+    """A paired ratio and the word of the claim "the first design is lower" by the rule
+    (`harness.studies.verdicts`: its interval below 1 − the margin)."""
+    low, high = m[0] - m[1] - 1, m[0] + m[1] - 1
+    return f"{_cell(m, 3)}, {word_of(low, high, 'below', MARGIN_PERCENT / 100)}" if math.isfinite(m[0]) else "failed"
 
 
 @dataclass(frozen=True)
@@ -186,8 +193,10 @@ class Baselines:
                   "|---|" + "---|" * (len(MEASURES) + 1)]
         lines += [f"| {d} | {_cell(m['criterion'])} | " + " | ".join(_cell(m[f'{k}@{road}']) for k, road, _ in MEASURES)
                   + " |" for d, m in table.items()]
-        lines += ["", "Per-realisation ratios (mean ± 95 % CI; < 1: the first design is lower):", "",
+        lines += ["", "Per-realisation ratios (mean ± 95 % CI) and the claim \"the first design is lower\" by the rule "
+                  f"of `harness.studies.verdicts` (holds: the interval below {1 - MARGIN_PERCENT / 100:g}; reversed: "
+                  f"above {1 + MARGIN_PERCENT / 100:g}; else not shown):", "",
                   "| ratio | Wk a_z, coordinate | Wd a_y, antiphase | criterion |", "|---|---|---|---|"]
-        lines += [f"| {pair} | {_cell(r['az_wk_rms@coordinate'], 3)} | {_cell(r['ay_wd_rms@antiphase'], 3)} | "
-                  f"{_cell(r['criterion'], 3)} |" for pair, r in comparison["ratios"].items()]
+        lines += [f"| {pair} | {_ratio_cell(r['az_wk_rms@coordinate'])} | {_ratio_cell(r['ay_wd_rms@antiphase'])} | "
+                  f"{_ratio_cell(r['criterion'])} |" for pair, r in comparison["ratios"].items()]
         return lines

@@ -17,6 +17,7 @@ from harness.definition.metrics import T_SKIP
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data
 from harness.studies.study import figure, json_floats
+from harness.studies.verdicts import MARGIN_PERCENT
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,9 @@ class Damping:
     speed: float = DEFAULT_SPEED  # m/s (Sec. 3.4)
     seed: int = 1
     paper: tuple[float, float] = (2000.0, 1300.0)   # Sec. 2.3: C_f, C_r
-    near: float = 1.0            # %: grid points this close to the minimum of the sum are listed
+    #: %: grid points this close to the minimum of the sum are listed (the verdicts' margin, this
+    #: project's choice: the paper names no tolerance of its optimum)
+    near: float = MARGIN_PERCENT
 
     def quick(self) -> "Damping":
         return replace(self, c_lo=1000.0, c_hi=3000.0, spacing=1000.0, duration=4.0)

@@ -37,7 +37,7 @@ from harness.definition.metrics import BY_KEY, T_SKIP
 from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
 from harness.studies.study import figure
-from harness.studies.verdicts import mean_ci
+from harness.studies.verdicts import HOLDS, MARGIN_PERCENT, mean_ci, word_of
 
 #: The metric of each road phase, the closed loop's output it weights and its weighting
 #: (`harness.definition.metrics`): the other one is round-off there (docs/results.md).
@@ -97,7 +97,8 @@ class Reduction:
     #: "fixed" (only the phases random) the other studies' and the comparison's.
     samples: tuple[str, ...] = ("random", "fixed")
     duration: float = 20.0       # s per run, as the paper's
-    tolerance: float = 1.0       # %: the CI of the ratio reduced / full must lie within it
+    #: %: the CI of the ratio reduced / full must lie within it (the verdicts' margin, this project's choice)
+    tolerance: float = MARGIN_PERCENT
     step_repeats: int = 9        # rounds of the step-cost measurement
     step_number: int = 20000     # steps per round
 
@@ -135,7 +136,7 @@ class Reduction:
                 mean, lo, hi, _ = mean_ci(rat)
                 row[sample][key] = {"mean": mean, "ci95": [lo, hi], "worst": float(rat[np.argmax(np.abs(rat - 1))])}
                 devs.append(abs(mean - 1))
-                inside.append(1 - tol <= lo and hi <= 1 + tol)
+                inside.append(word_of(lo - 1, hi - 1, "within", tol) == HOLDS)     # the rule of verdicts
         row.update(max_abs_mean_dev=max(devs), mean_within=max(devs) <= tol, within=all(inside))
         return row
 

@@ -28,14 +28,14 @@ import numpy as np
 from semiactive.designs import PAPER_DESIGNS as H_INF, STYLES
 from semiactive.domain import DEFAULT_SPEED, DESIGNS, MATRIX_DESIGNS, PHASES
 
-from harness.compare import SAME_TOL_PERCENT
 from harness.definition.metrics import BY_KEY, T_SKIP
 from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, scenario_data, synthesis_spec
 from harness.studies.store import OK, run_key
 from harness.studies.study import figure
-from harness.studies.verdicts import RULE, cell, combine, grade, mean_ci
+from harness.studies.verdicts import (HOLDS, MARGIN_PERCENT, REVERSED, RULE, cell, combine, grade, mean_ci,
+                                      verdict_word)
 
 #: The metric each road is judged by (the other direction is round-off there).
 MAIN = {"coordinate": "az_wk_rms", "antiphase": "ay_wd_rms"}
@@ -99,7 +99,7 @@ def _cell_text(label: str, c: dict) -> str:
     """"label: mean [low, high], holds in f % of n" of one graded cell."""
     if c["n"] == 0:
         return f"{label}: no run"
-    mark = " ✓" if c["holds"] else " ✗" if c["contradicted"] else ""
+    mark = {HOLDS: " ✓", REVERSED: " ✗"}.get(verdict_word(c), "")     # not shown: no mark
     return (f"{label}: {_pct(c['mean'])} [{_pct(c['low'])}, {_pct(c['high'])}]{mark}, "
             f"{100 * c['fraction']:.0f} % of {c['n']}")
 
@@ -127,7 +127,7 @@ class Robustness:
     damping_points: tuple[tuple[float, float], ...] = ((1750.0, 1300.0), (2250.0, 1300.0), (2000.0, 1050.0),
                                                        (2000.0, 1550.0), (2250.0, 1000.0))
     #: % of the reference: the margin of every verdict (`harness.studies.verdicts`): "equal" within it
-    tolerance: float = SAME_TOL_PERCENT
+    tolerance: float = MARGIN_PERCENT
 
     def quick(self) -> "Robustness":
         return replace(self, speeds=(16.7, 33.3), seeds=(1, 2, 3), duration=4.0, equal_K_w2=(4000.0,),
@@ -294,7 +294,7 @@ class Robustness:
                         if d != "passive" or var is not None:
                             p = self.values(runs, key, phase, v, amplitudes=amplitudes)
                             change = 100 * (x - p) if key in FRACTIONS else 100 * (x / p - 1)
-                            row[key]["vs_passive"] = cell(change, "below")
+                            row[key]["vs_passive"] = cell(change, "below", self.tolerance)
                     rows[label] = row
                 out.setdefault(phase, {})[f"{v:g}"] = rows
         return out

@@ -6,10 +6,13 @@ damping point), so that 0 is "no effect". It is tested in one or more *cells*, t
 sub-ranges where it is checked (speeds, roads, K_w2 pairs, damping points). What the
 claim says is its *sense*: ``"below"`` (the first side is lower: effect < 0), ``"above"``
 (effect > 0) or ``"within"`` ("few difference": effect ≈ 0). The *margin* m is the
-smallest effect that counts: an effect within ±m of the reference is "equal" (the
-studies use 1 % of passive, the tolerance of "equal" in the comparison's rules,
-`harness.compare.SAME_TOL_PERCENT`), so that two controllers cannot be both "equal" and
-one "better" by the same numbers.
+smallest effect that counts: an effect within ±m of the reference is "equal".
+`MARGIN_PERCENT`, 1 % of the reference, is this project's choice (the paper states no size
+for any of its claims): the tolerance of "equal" in the comparison's rules,
+`harness.compare.SAME_TOL_PERCENT`, so that two controllers cannot be both "equal" and
+one "better" by the same numbers. A claim of a stated size ("at least 5 % lower") is the
+same rule with that size as its margin; every such size in this project is its own choice
+and is named so where it is used.
 
 The rule (docs/results.md, "Robustness"):
 
@@ -32,6 +35,10 @@ No correction for the number of cells is made: each cell is a statement of its o
 graded at 95 %. Besides the verdict, each cell reports the fraction of realisations in
 which the claim holds realisation by realisation (the effect beyond the margin on the
 claimed side).
+
+The word of a cell (`verdict_word`), the one every study summary and docs/results.md
+print: **holds**; **reversed** (the opposite holds: the interval lies beyond the margin on
+the other side); **not shown** (neither); **not gradable** (fewer than two values).
 """
 from __future__ import annotations
 
@@ -41,16 +48,25 @@ from typing import Iterable, Mapping
 import numpy as np
 from scipy.stats import t as student_t
 
+from harness.compare import SAME_TOL_PERCENT
+
 REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_CHECKABLE = ("reproduced", "partly reproduced", "not reproduced",
                                                      "not checkable")
 SENSES = ("below", "above", "within")
 LEVEL = 0.95
+#: The margin m of every verdict, in % of the claim's reference: this project's choice (the
+#: paper gives no size for its claims), the comparison's tolerance of "equal" (`SAME_TOL_PERCENT`).
+MARGIN_PERCENT = SAME_TOL_PERCENT
+#: The words of a cell (`verdict_word`).
+HOLDS, REVERSED, NOT_SHOWN, NOT_GRADABLE = "holds", "reversed", "not shown", "not gradable"
+WORDS = (HOLDS, REVERSED, NOT_SHOWN, NOT_GRADABLE)
 #: The rule in one paragraph (for reports; the module docstring has it in full).
 RULE = ("Each claim is a paired effect per realisation (the same road for both sides) in % of a reference, "
         "tested in cells (speeds, K_w2 pairs, damping points). In a cell it holds when the 95 % confidence "
         "interval of the mean effect (Student t over the realisations) lies entirely beyond the margin m on "
         "the claimed side (below −m, above +m; for a claim of few difference: inside ±m); m = 1 % of the "
-        "reference, the tolerance of \"equal\". Reproduced: it holds in every gradable cell; partly "
+        "reference, the tolerance of \"equal\" (this project's choice: the paper gives no size). The opposite "
+        "beyond the margin: reversed; neither: not shown. Reproduced: it holds in every gradable cell; partly "
         "reproduced: in some but not all (a sub-range); not reproduced: in none; not checkable: no cell has "
         "two realisations. A claim of several parts: reproduced if every part is, not reproduced if no part "
         "holds anywhere, else partly reproduced.")
@@ -87,7 +103,18 @@ def _beyond(x, sense: str, margin: float):
     return np.abs(x) < margin
 
 
-def cell(values, sense: str, margin: float = 0.0, level: float = LEVEL) -> dict:
+def _judge(low: float, high: float, sense: str, margin: float) -> tuple[bool, bool]:
+    """(holds, contradicted) of the interval [low, high] of an effect by the rule."""
+    if sense == "below":
+        holds, contra = high < -margin, low > margin
+    elif sense == "above":
+        holds, contra = low > margin, high < -margin
+    else:
+        holds, contra = -margin < low and high < margin, low >= margin or high <= -margin
+    return bool(holds), bool(contra)
+
+
+def cell(values, sense: str, margin: float, level: float = LEVEL) -> dict:
     """The claim in one cell: ``mean``, ``low``, ``high`` (the interval), ``n``,
     ``fraction`` (of the realisations in which the effect is beyond the margin on the
     claimed side), ``holds`` (the rule; None if not gradable) and ``contradicted`` (the
@@ -103,16 +130,37 @@ def cell(values, sense: str, margin: float = 0.0, level: float = LEVEL) -> dict:
            "fraction": float(np.mean(_beyond(x, sense, margin))) if n else math.nan}
     if n < 2:
         return {**out, "holds": None, "contradicted": None}
-    if sense == "below":
-        holds, contra = high < -margin, low > margin
-    elif sense == "above":
-        holds, contra = low > margin, high < -margin
-    else:
-        holds, contra = -margin < low and high < margin, low >= margin or high <= -margin
-    return {**out, "holds": bool(holds), "contradicted": bool(contra)}
+    holds, contra = _judge(low, high, sense, margin)
+    return {**out, "holds": holds, "contradicted": contra}
 
 
-def grade(cells: Mapping[str, Iterable[float]], sense: str, margin: float = 0.0, level: float = LEVEL) -> dict:
+def verdict_word(c: Mapping) -> str:
+    """The word of a `cell` by the rule: "holds", "reversed" (the opposite holds), "not shown"
+    or "not gradable" (fewer than two values)."""
+    if c["holds"] is None:
+        return NOT_GRADABLE
+    return HOLDS if c["holds"] else REVERSED if c["contradicted"] else NOT_SHOWN
+
+
+def word_of(low: float, high: float, sense: str, margin: float) -> str:
+    """`verdict_word` of an interval already computed (e.g. printed: "0.909 [0.897, 0.921]"),
+    as an effect around 0 (a ratio: pass ratio − 1) in the margin's unit."""
+    if not (math.isfinite(low) and math.isfinite(high)):
+        return NOT_GRADABLE
+    return verdict_word(dict(zip(("holds", "contradicted"), _judge(low, high, sense, margin))))
+
+
+def shifted_cell(values, reference: float, sense: str = "below", margin: float = MARGIN_PERCENT / 100,
+                 level: float = LEVEL) -> dict:
+    """`cell` of the effect ``values − reference`` (e.g. a ratio against 1, margin 0.01 = 1 %),
+    its ``mean``, ``low``, ``high`` given back in the values' terms, with ``reference``,
+    ``margin`` and ``word`` (`verdict_word`)."""
+    c = cell(np.asarray(values, dtype=float) - reference, sense, margin, level)
+    return {**c, "mean": c["mean"] + reference, "low": c["low"] + reference, "high": c["high"] + reference,
+            "reference": reference, "margin": margin, "word": verdict_word(c)}
+
+
+def grade(cells: Mapping[str, Iterable[float]], sense: str, margin: float, level: float = LEVEL) -> dict:
     """Grade a claim from its per-realisation effects in each cell (sub-range) by the rule
     of this module.
 
