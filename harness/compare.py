@@ -31,7 +31,7 @@ from scipy.signal import welch
 
 from harness import runner
 from harness.paths import SCENARIOS_DIR
-from harness.definition.metrics import T_SKIP, finite_metrics
+from harness.definition.metrics import T_SKIP, finite_metrics, tension_warning, tires_in_tension
 from harness.definition import metrics as catalogue
 from harness.engine.results import NonFiniteError
 from harness.definition.config import ConfigError
@@ -517,6 +517,30 @@ def _table(table: dict, metrics=METRICS, facts=RUN_FACTS, answers: bool = True) 
     return "\n".join(lines) + "\n"
 
 
+def tension_warnings(table: dict, runs: dict) -> dict:
+    """{"<road> road, <design>": `tires_in_tension`} of the runs whose tires were in tension past
+    the threshold with ``plant.tire_liftoff`` off (``runs``: their scenarios), each logged as
+    a warning (`tension_warning`)."""
+    found = {}
+    for road, by_design in table.items():
+        for design, m in by_design.items():
+            liftoff = runs[road][design].plant_params().tire_liftoff
+            if (wheels := tires_in_tension(m, liftoff)) is not None:
+                found[f"{road} road, {design}"] = wheels
+                log.warning("%s road, %s: %s", road, design, tension_warning(m, liftoff))
+    return found
+
+
+def _tension_note(over: dict) -> list[str]:
+    """metrics.md's warning of `tension_warnings`, or nothing."""
+    if not over:
+        return []
+    return [f"**Warning: tires in tension.** `plant.tire_liftoff` is off, yet in these runs tires were in "
+            f"tension more than {100 * catalogue.TENSION_WARNING_FRACTION:g} % of the time: the linear tire held "
+            "them to the road, which a real tire cannot. Set `plant.tire_liftoff=true` to let them leave it "
+            "(docs/model.md §13).", "", *(f"- {run}: {wheels}" for run, wheels in over.items()), ""]
+
+
 def _claims_table(found: dict) -> str:
     lines = ["| claim | paper | here | verdict | rule |", "|---|---|---|---|---|"]
     lines += [f"| {cid} | {c['claim']} | {c['here']} | **{c['verdict']}** | {c['rule']} |"
@@ -524,11 +548,12 @@ def _claims_table(found: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _markdown(table, found, results, duration, seed) -> str:
+def _markdown(table, found, results, duration, seed, over=None) -> str:
     r0 = next(iter(results[ROADS[0]].values()))
     par = psd_parameters(int(np.count_nonzero(r0.time >= T_SKIP)), r0.step)
     return "\n".join([
         f"# Paper Sec. 4.2: designs on both roads ({duration:g} s, seed {seed})", "",
+        *_tension_note(over or {}),
         f"ISO 2631-1 weighted (Wk vertical, Wd lateral) and plain RMS of the CoG accelerations a_z "
         f"(vertical) and a_y (lateral) after the first {T_SKIP:g} s. “vs passive”: the change of each "
         f"controlled design against the passive design (non control) on the same road, 100 (value / passive − 1). "
@@ -589,6 +614,9 @@ def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 
     `FIG16_FULL`), ``metrics.md`` and ``metrics.json`` into
     ``out_dir``.
 
+    Runs whose tires were in tension past the threshold with ``plant.tire_liftoff`` off are
+    logged as warnings and named at the top of ``metrics.md`` (`tension_warnings`).
+
     Every file is written atomically; ``metrics.json`` is removed before the others are
     replaced and written last, so it always belongs to the scenarios, figures and table
     beside it.
@@ -603,6 +631,7 @@ def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 
     first = next(iter(next(iter(runs.values())).values()))
     results = run_all(fmu_dir, progress=progress, runs=runs)
     table = _checked(results, runs)
+    over = tension_warnings(table, runs)
     found = claims(results, table)
     # metrics.json goes first and comes back last: while it exists, the files beside it are its run's.
     (out / "metrics.json").unlink(missing_ok=True)
@@ -613,6 +642,6 @@ def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 
             FIGURES[18]: _png(_psd_figure(results))}
     for name, data in pngs.items():
         _save(data, out / name)
-    write_atomic(out / "metrics.md", _markdown(table, found, results, first.duration, first.road.seed))
+    write_atomic(out / "metrics.md", _markdown(table, found, results, first.duration, first.road.seed, over))
     write_atomic(out / "metrics.json", json.dumps(_json(table, found, results), indent=2, allow_nan=False) + "\n")
     return table

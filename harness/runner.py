@@ -20,7 +20,7 @@ from harness.definition.config import ConfigError, toml_text
 from harness.definition.mapping import PAPER_FMUS, bound
 from harness.engine.fmu import StartValueError, read_description
 from harness.engine.master import simulate, step_count
-from harness.definition.metrics import METRIC_SIGNALS, finite_metrics
+from harness.definition.metrics import METRIC_SIGNALS, finite_metrics, tension_warning
 from harness.engine.results import Result, write_csv
 from harness import structure
 from harness.definition.scenario import Scenario
@@ -353,7 +353,8 @@ def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None,
     (``timeseries_sha256``); an old ``metrics.json`` is removed once the new CSV is
     complete, right before the new ``scenario.toml`` and then the CSV replace the old. So a ``metrics.json`` always describes
     the ``timeseries.csv`` beside it, and a run killed while writing leaves the old pair,
-    the new pair, or a whole CSV without metrics -- never a cut-off CSV.
+    the new pair, or a whole CSV without metrics -- never a cut-off CSV. Tires in tension
+    past `harness.definition.metrics.tension_warning`'s threshold are logged as a warning.
 
     Raises
     ------
@@ -383,4 +384,7 @@ def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None,
         values["timeseries_sha256"] = write_csv(out / "timeseries.csv", result.select(names), scenario.every,
                                                 before_replace=before_replace)
     write_atomic(metrics_file, json.dumps(values, indent=2, allow_nan=False) + "\n")
+    warning = tension_warning(metrics, scenario.plant_params().tire_liftoff)
+    if warning:
+        log.warning("%s", warning)
     return values

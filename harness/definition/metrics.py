@@ -45,6 +45,13 @@ SOURCES = ("metric", "run fact", "run label", "compare")
 AFTER_SKIP, WHOLE_RUN = f"after {T_SKIP:g} s", "whole run"
 #: Markers around the generated table in the docs.
 BEGIN, END = "<!-- metrics table: begin, generated -->", "<!-- metrics table: end -->"
+#: The share of the time [–] a tire may be in tension (``tire_tension_fraction_1..4``) in a
+#: run with ``plant.tire_liftoff`` off before `tension_warning` warns; this project's choice.
+#: On the paper's class-C roads the H∞ designs' tires are in tension 0.03–0.3 % of the time,
+#: and letting them leave the road changes no metric by 0.2 %; on class D, at 1.3–8.9 %, it
+#: moves the tire loads by up to 6 % (docs/results.md, "Tire lift-off"): past 1 % the linear
+#: tire, which pulls the wheel down to the road, is no longer a detail of the results.
+TENSION_WARNING_FRACTION = 0.01
 #: The docs file holding the table, and the command that rewrites it.
 DOCS_FILE = "docs/cosimulation.md"
 COMMAND = f".venv/bin/python -m harness.definition.metrics --write {DOCS_FILE}"
@@ -266,6 +273,29 @@ def road_holding(result: Result, p: PlantParams) -> dict:
     """
     run = MetricInputs(result, p)
     return {m.key: m.value(run) for m in COMPUTED if m.signals == TIRE_SIGNALS}
+
+
+def tires_in_tension(values: dict, tire_liftoff: bool) -> str | None:
+    """The wheels of a run with ``plant.tire_liftoff`` off whose tires were in tension more
+    than `TENSION_WARNING_FRACTION` of the time, each with its share, the most first
+    ("wheel 3 13.2 %, wheel 1 8.9 %"; ``values``: the run's metrics,
+    ``tire_tension_fraction_1..4``). None with lift-off on (the share is then the time
+    off the road, which the model handles) or when no tire is past the threshold."""
+    if tire_liftoff:
+        return None
+    shares = ((values.get(f"tire_tension_fraction_{w}") or 0.0, w) for w in (1, 2, 3, 4))
+    over = sorted(((share, w) for share, w in shares if share > TENSION_WARNING_FRACTION), key=lambda s: -s[0])
+    return ", ".join(f"wheel {w} {100 * share:.1f} %" for share, w in over) or None
+
+
+def tension_warning(values: dict, tire_liftoff: bool) -> str | None:
+    """`tires_in_tension` as one line naming ``plant.tire_liftoff`` and what to do, or None."""
+    wheels = tires_in_tension(values, tire_liftoff)
+    if wheels is None:
+        return None
+    return (f"plant.tire_liftoff is off, yet tires were in tension more than {100 * TENSION_WARNING_FRACTION:g} % "
+            f"of the time ({wheels}): the linear tire held them to the road, which a real tire cannot; "
+            f"set plant.tire_liftoff=true to let them leave it (docs/model.md §13)")
 
 
 def metrics(result: Result, p: PlantParams) -> dict:
