@@ -13,7 +13,7 @@ import logging
 import sys
 from pathlib import Path
 
-from harness.paths import DEFAULT_FMUS
+from harness.paths import DEFAULT_FMUS, ROOT
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +61,35 @@ examples:
   python -m harness study throughput --out /tmp/throughput --doc docs/performance.md
 """,
 }
+
+
+#: The distribution whose version ``--version`` prints (pyproject.toml's ``name``).
+DISTRIBUTION = "semiactive-suspension"
+
+
+def version() -> str:
+    """The package's version: the installed distribution's (importlib.metadata), whose one
+    home is pyproject.toml's ``version``; read from that file where the project runs from
+    its source tree without being installed (``PYTHONPATH``, as on a Dask worker)."""
+    from importlib.metadata import PackageNotFoundError, version as installed
+
+    try:
+        return installed(DISTRIBUTION)
+    except PackageNotFoundError:
+        import tomllib
+
+        return tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["version"]
+
+
+class _Version(argparse.Action):
+    """``--version``: `version`, looked up only when asked (a lean start)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{DISTRIBUTION} {version()}")
+        parser.exit()
 
 
 def fmu_directory(path: Path) -> Path:
@@ -264,6 +293,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
                                 description="Co-simulate the semi-active suspension FMUs "
                                             "(road, vehicle plant, controller) with a Gauss-Seidel master.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
+    p.add_argument("--version", action=_Version, help=f"print the version of {DISTRIBUTION} and exit")
     sub = p.add_subparsers(dest="command", required=True)
     for name, (help_text, arguments) in COMMANDS.items():
         q = sub.add_parser(name, help=help_text, description=help_text, epilog=EXAMPLES[name],
