@@ -13,7 +13,7 @@ import logging
 import sys
 from pathlib import Path
 
-from harness.paths import DEFAULT_FMUS, ROOT
+from harness.paths import DEFAULT_FMUS
 
 log = logging.getLogger(__name__)
 
@@ -78,7 +78,11 @@ def version() -> str:
     except PackageNotFoundError:
         import tomllib
 
-        return tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]["version"]
+        source = Path(__file__).resolve().parents[1] / "pyproject.toml"     # the source tree's
+        try:
+            return tomllib.loads(source.read_text(encoding="utf-8"))["project"]["version"]
+        except (OSError, tomllib.TOMLDecodeError, KeyError):
+            return f"unknown (not installed, and no version in {source})"
 
 
 class _Version(argparse.Action):

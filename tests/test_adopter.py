@@ -15,8 +15,8 @@ import pytest
 import yaml         # PyYAML: a dependency of dask, so of every install (not of the project itself)
 
 from harness import __main__ as cli
-from harness.paths import ROOT
 
+ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
 #: The top-level keys of a CFF 1.2.0 file (its schema.json's properties; the schema allows
 #: no others) and those it requires; a reference's required keys.
