@@ -63,6 +63,39 @@ examples:
 }
 
 
+#: The distribution whose version ``--version`` prints (pyproject.toml's ``name``).
+DISTRIBUTION = "semiactive-suspension"
+
+
+def version() -> str:
+    """The package's version: the installed distribution's (importlib.metadata), whose one
+    home is pyproject.toml's ``version``; read from that file where the project runs from
+    its source tree without being installed (``PYTHONPATH``, as on a Dask worker)."""
+    from importlib.metadata import PackageNotFoundError, version as installed
+
+    try:
+        return installed(DISTRIBUTION)
+    except PackageNotFoundError:
+        import tomllib
+
+        source = Path(__file__).resolve().parents[1] / "pyproject.toml"     # the source tree's
+        try:
+            return tomllib.loads(source.read_text(encoding="utf-8"))["project"]["version"]
+        except (OSError, tomllib.TOMLDecodeError, KeyError):
+            return f"unknown (not installed, and no version in {source})"
+
+
+class _Version(argparse.Action):
+    """``--version``: `version`, looked up only when asked (a lean start)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{DISTRIBUTION} {version()}")
+        parser.exit()
+
+
 def fmu_directory(path: Path) -> Path:
     """``--fmus`` as an absolute path, resolved against the current folder.
 
@@ -264,6 +297,7 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
                                 description="Co-simulate the semi-active suspension FMUs "
                                             "(road, vehicle plant, controller) with a Gauss-Seidel master.")
     p.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
+    p.add_argument("--version", action=_Version, help=f"print the version of {DISTRIBUTION} and exit")
     sub = p.add_subparsers(dest="command", required=True)
     for name, (help_text, arguments) in COMMANDS.items():
         q = sub.add_parser(name, help=help_text, description=help_text, epilog=EXAMPLES[name],
