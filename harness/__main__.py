@@ -1,4 +1,5 @@
-"""Command line of the harness: ``python -m harness {run,compare,bench,check,study}``.
+"""Command line of the harness: ``python -m harness {build,run,compare,bench,check,study}``
+(the console script ``semiactive``).
 
 A lean start: only the subcommand that runs has its arguments defined and its modules
 imported, so ``--help`` imports nothing of the simulation and ``run`` none of the
@@ -20,11 +21,17 @@ log = logging.getLogger(__name__)
 #: The top-level help's overview; each subcommand's ``--help`` has its own examples.
 OVERVIEW = """\
 first build the FMUs, then run a command (python -m harness COMMAND --help: its examples):
-  python build_fmu.py --out build/fmus          (or: make fmus)
+  python -m harness build --out build/fmus      (or: make fmus)
   python -m harness run --out /tmp/run
 """
 #: The examples of each subcommand's ``--help``.
 EXAMPLES = {
+    "build": """\
+examples:
+  python -m harness build --out build/fmus
+  python -m harness build --out /tmp/fmus Road VehiclePlant
+  python -m harness build --synthesize --cache /tmp/cache --out /tmp/fmus
+""",
     "run": """\
 examples:
   python -m harness run scenarios/paper_antiphase.toml --out results/antiphase
@@ -78,8 +85,8 @@ def fmu_directory(path: Path) -> Path:
         given = "" if path.is_absolute() else f" {path}, relative to the current folder {Path.cwd()}"
         raise FileNotFoundError(
             f"FMU directory {found} (--fmus{given}) not found; give the folder of the built FMUs "
-            f"with --fmus DIR, or build them: python build_fmu.py --out DIR (make fmus writes "
-            f"build/fmus in the project's folder)")
+            f"with --fmus DIR, or build them: semiactive build --out DIR (in a checkout: python build_fmu.py "
+            f"--out DIR; make fmus writes build/fmus in the project's folder)")
     return found
 
 
@@ -102,6 +109,16 @@ def _output_kept_only_if_written(path):
             except OSError:
                 break
         raise
+
+
+def _build(args) -> int:
+    from harness.build import cli
+
+    try:
+        return cli.run(args)
+    except RuntimeError as e:           # no compiler, pythonfmu's builder failed: its output
+        log.error("%s", e)
+        return 1
 
 
 def _run(args) -> int:
@@ -178,6 +195,13 @@ def _fmus(q) -> None:
                    help=f"directory with the FMUs (default: {DEFAULT_FMUS})")
 
 
+def _build_arguments(build) -> None:
+    from harness.build import cli
+
+    cli.add_arguments(build)
+    build.set_defaults(func=_build)
+
+
 def _run_arguments(run) -> None:
     from harness.engine.system import SCHEMES
     from semiactive.domain import DESIGNS, PHASES
@@ -245,6 +269,7 @@ def _study_arguments(study) -> None:
 #: The subcommands: their one-line help and the function that defines their arguments
 #: (called only for the subcommand given, so only its modules are imported).
 COMMANDS = {
+    "build": ("build the FMUs and the paper scenarios' SSP/OSP files into DIR", _build_arguments),
     "run": ("run one scenario: DIR/timeseries.csv and DIR/metrics.json", _run_arguments),
     "compare": ("the paper's Figs. 16-18 and a metrics table", _compare_arguments),
     "bench": ("co-simulation speed against the monolithic reference", _bench_arguments),

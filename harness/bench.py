@@ -29,7 +29,7 @@ from pathlib import Path
 
 from harness import runner
 from harness.compare import available_designs
-from harness.paths import FMU_SOURCES, ROOT, SCENARIOS_DIR
+from harness.paths import FMU_SOURCES, SCENARIOS_DIR
 from harness.engine.fmu import Slave
 from harness.definition.scenario import Scenario
 
@@ -41,11 +41,9 @@ def fmi_floor(calls, repeat: int = 5, steps: int = 20000) -> tuple[float, float]
     ``info["fmi_calls"]``) on the do-nothing FMU, one instance per component as in the run
     (each instance sees the calls of its component); medians of ``repeat``."""
     with tempfile.TemporaryDirectory(prefix="fmi_floor_") as tmp, ExitStack() as stack:
-        # Built as every FMU of the project, its loader included (build_fmu.build_fmu): the
-        # floor then includes the loader's forwarding, as the co-simulation's FMUs do.
-        if str(ROOT) not in sys.path:
-            sys.path.insert(0, str(ROOT))
-        from build_fmu import build_fmu
+        # Built as every FMU of the project, its loader included (harness.build.fmu.build_fmu):
+        # the floor then includes the loader's forwarding, as the co-simulation's FMUs do.
+        from harness.build.fmu import build_fmu
         build_fmu(FLOOR_SOURCE, Path(tmp) / "FmiFloor.fmu")
         slaves = {}
         for _, _, component in calls:
@@ -150,10 +148,11 @@ _RUN = ("import sys\nfrom harness import runner\nfrom harness.__main__ import ma
         "sys.exit(main({argv!r}))\n")
 
 
-def _wall(command) -> float:
-    """s, the wall time of a command in a fresh interpreter (its output discarded)."""
+def _wall(command, cwd) -> float:
+    """s, the wall time of a command in a fresh interpreter run in the folder ``cwd`` (its
+    output discarded)."""
     t0 = clock.perf_counter()
-    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL, cwd=cwd)
     return clock.perf_counter() - t0
 
 
@@ -174,11 +173,11 @@ def start(fmu_dir, repeat: int = 5) -> dict:
     times: dict[str, list] = {"help": [], "stream": [], "after": [], "stream_sim": [], "after_sim": []}
     with tempfile.TemporaryDirectory(prefix="lean_start_") as tmp:
         for _ in range(repeat):
-            times["help"].append(_wall([sys.executable, "-m", "harness", "--help"]))
+            times["help"].append(_wall([sys.executable, "-m", "harness", "--help"], tmp))
             for mode in ("stream", "after"):
                 argv = ["run", str(SCENARIOS_DIR / "paper_antiphase.toml"), "--fmus", str(Path(fmu_dir).resolve()),
                         "--out", str(Path(tmp) / mode)]
-                times[mode].append(_wall([sys.executable, "-c", _RUN.format(after=mode == "after", argv=argv)]))
+                times[mode].append(_wall([sys.executable, "-c", _RUN.format(after=mode == "after", argv=argv)], tmp))
                 metrics = json.loads((Path(tmp) / mode / "metrics.json").read_text())
                 times[f"{mode}_sim"].append(metrics["wall_time_s"])
         same = (Path(tmp) / "stream" / "timeseries.csv").read_bytes() == \

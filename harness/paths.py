@@ -1,20 +1,36 @@
 """The project's paths, one home for all: every layer may import this module, which
-imports nothing of the project."""
+imports nothing of the project.
+
+Every file the harness ships is package data, found through the installed package
+(`importlib.resources`), so the same names hold in a source checkout installed editable
+and in a wheel's install: the FMUs' sources are the package ``harness.fmu_src`` (the
+folder fmu_src/ of the checkout), the scenarios ``harness.scenarios`` (scenarios/) and
+the system files ``harness.definition.systems`` (pyproject.toml, [tool.setuptools]).
+"""
 from __future__ import annotations
 
+from importlib.resources import files
 from pathlib import Path
 
-#: The project's top folder (the harness runs from its source tree, installed editable).
-ROOT = Path(__file__).resolve().parents[1]
+
+def _folder(package: str) -> Path:
+    """The folder of the data package ``package``, as installed (a regular package on
+    the file system, so its `files` is a path)."""
+    return Path(str(files(package)))
+
+
 #: The FMU directory the commands use by default, relative to the current folder
 #: (``make fmus`` writes it in the project's top folder).
 DEFAULT_FMUS = Path("build") / "fmus"
-#: The FMUs' sources (slave scripts, the model package, the loader).
-FMU_SOURCES = ROOT / "fmu_src"
+#: The FMUs' sources: the slave scripts, designs/ and native/ (fmu_src/ in the checkout).
+#: The model package they import, and the FMUs ship, is the installed ``semiactive``.
+FMU_SOURCES = _folder("harness.fmu_src")
 #: The shipped H-infinity designs (NAME.npz, and designs.json: what each was made from).
 DESIGNS_DIR = FMU_SOURCES / "designs"
+#: The forwarder every Linux FMU ships as its binary (harness.build.loader).
+LOADER_SOURCE = FMU_SOURCES / "native" / "pythonfmu_loader.c"
 #: The shipped system files (harness/definition/systems/NAME.toml).
-SYSTEMS_DIR = ROOT / "harness" / "definition" / "systems"
+SYSTEMS_DIR = _folder("harness") / "definition" / "systems"
 #: The shipped scenarios, and the paper's main one (the build writes its SSP/OSP files).
-SCENARIOS_DIR = ROOT / "scenarios"
+SCENARIOS_DIR = _folder("harness.scenarios")
 MAIN_SCENARIO = SCENARIOS_DIR / "paper_antiphase.toml"

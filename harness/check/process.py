@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 
 from harness.check.runtime import runtime_checks
-from harness.paths import ROOT
 
 _RESULT = "HARNESS-CHECK-RESULT "          # prefix of the child's result line on stdout
 RUNTIME_TIMEOUT = 300.0                     # s, for the child process of one FMU
@@ -25,7 +24,7 @@ def child_main() -> None:
     """Entry point of the child process: run the runtime checks, print one result line.
 
     No exit work-around is needed: the project's FMUs carry the loader that fixes
-    pythonfmu 0.7.0's abort at exit (build_fmu.install_loader). An FMU without it may
+    pythonfmu 0.7.0's abort at exit (harness.build.loader.install_loader). An FMU without it may
     still abort the child after the result line, which reads as a crash of the FMU.
     """
     # The FMU's messages are in the result; logged to stderr as well (logging's last
@@ -40,10 +39,10 @@ def child_main() -> None:
 def runtime_report(path, timeout: float = RUNTIME_TIMEOUT) -> dict:
     """`harness.check.runtime.runtime_checks` in a child process: a crash of the FMU
     becomes a problem; ``{"problems", "notes", "messages"}``."""
-    code = ("import sys; sys.path.insert(0, sys.argv.pop(1)); "
-            "from harness.check.process import child_main; child_main()")
+    code = "from harness.check.process import child_main; child_main()"
     try:
-        done = subprocess.run([sys.executable, "-c", code, str(ROOT), str(Path(path).resolve())],
+        # -P: the child imports this installation's harness, not one in the current folder.
+        done = subprocess.run([sys.executable, "-P", "-c", code, str(Path(path).resolve())],
                               capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired as error:
         phases = [line for line in (error.stderr or b"").decode(errors="replace").splitlines()

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -22,7 +21,7 @@ from semiactive.domain import CONTROLLER_RESOURCES, DEFAULT_SPEED, FADE_IN, STEP
 from semiactive.parameters import PlantParams
 
 from harness import compare, runner
-from harness.paths import FMU_SOURCES, ROOT
+from harness.paths import FMU_SOURCES
 from harness.engine.results import T_SKIP, NonFiniteError, finite_metrics
 from harness.definition.scenario import Scenario
 from harness.studies.store import OK, run_key
@@ -147,10 +146,10 @@ def run_one(scenario: dict, fmu_dir, controller_fmu=None) -> dict:
 def controller_fmu(controller, dest: Path) -> Path:
     """Build ``dest/HinfController.fmu`` carrying one synthesised design under its name.
 
-    The controller FMU carries its designs as data (build_fmu.py); a swept design is
-    shipped the same way, one FMU per design, built by build_fmu.build_fmu with the
+    The controller FMU carries its designs as data (harness.build); a swept design is
+    shipped the same way, one FMU per design, built by harness.build.fmu.build_fmu with the
     controller's options, so the co-simulation runs exactly the FMU a user would get,
-    its code under names of its own (`build_fmu.isolate`: each design's FMU has others,
+    its code under names of its own (`harness.build.isolate`: each design's FMU has others,
     so the FMUs a Dask worker loads never share code). Written atomically.
 
     Raises
@@ -158,9 +157,7 @@ def controller_fmu(controller, dest: Path) -> Path:
     RuntimeError
         If the build fails (with pythonfmu's output).
     """
-    if str(ROOT) not in sys.path:
-        sys.path.insert(0, str(ROOT))
-    from build_fmu import OPTIONS, build_fmu     # the one builder of the project's FMUs
+    from harness.build.fmu import OPTIONS, build_fmu     # the one builder of the project's FMUs
 
     with tempfile.TemporaryDirectory(prefix="controller_fmu_") as tmp:
         designs = Path(tmp) / CONTROLLER_RESOURCES
