@@ -115,7 +115,8 @@ def _build(args) -> int:
     from harness.build import cli
 
     try:
-        return cli.run(args)
+        with _output_kept_only_if_written(args.out):
+            return cli.run(args)
     except RuntimeError as e:           # no compiler, pythonfmu's builder failed: its output
         log.error("%s", e)
         return 1
@@ -269,7 +270,7 @@ def _study_arguments(study) -> None:
 #: The subcommands: their one-line help and the function that defines their arguments
 #: (called only for the subcommand given, so only its modules are imported).
 COMMANDS = {
-    "build": ("build the FMUs and the paper scenarios' SSP/OSP files into DIR", _build_arguments),
+    "build": ("build the FMUs, and the paper scenarios' SSP/OSP files, into --out", _build_arguments),
     "run": ("run one scenario: DIR/timeseries.csv and DIR/metrics.json", _run_arguments),
     "compare": ("the paper's Figs. 16-18 and a metrics table", _compare_arguments),
     "bench": ("co-simulation speed against the monolithic reference", _bench_arguments),

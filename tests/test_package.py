@@ -111,6 +111,19 @@ def test_the_installed_wheel_builds_runs_checks_and_compares_from_another_folder
     assert (work / "compare" / "metrics.json").is_file() and (work / "compare" / "fig18_psd.png").is_file()
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the loader is compiled on Linux only")
+def test_a_failed_build_says_why_in_one_line_and_leaves_no_folder(tmp_path, monkeypatch, caplog):
+    from harness.__main__ import main
+
+    monkeypatch.setenv("CC", "no-such-compiler")
+    out = tmp_path / "new" / "fmus"
+    assert main(["build", "--out", str(out), "Road"]) == 1
+    errors = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
+    assert errors == ["install_loader: no C compiler (no-such-compiler); the FMUs' Linux loader is compiled at "
+                      "build time with gcc (docs/interoperability.md)"], caplog.text
+    assert not (tmp_path / "new").exists()
+
+
 def test_the_harness_and_the_build_script_edit_no_sys_path():
     """The installed package finds its own files; nothing puts the checkout on the path."""
     sources = [*sorted((ROOT / "harness").rglob("*.py")), ROOT / "build_fmu.py"]
