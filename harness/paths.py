@@ -2,21 +2,22 @@
 imports nothing of the project.
 
 Every file the harness ships is package data, found through the installed package
-(`importlib.resources`), so the same names hold in a source checkout installed editable
+(`importlib.util.find_spec`), so the same names hold in a source checkout installed editable
 and in a wheel's install: the FMUs' sources are the package ``harness.fmu_src`` (the
 folder fmu_src/ of the checkout), the scenarios ``harness.scenarios`` (scenarios/) and
 the system files ``harness.definition.systems`` (pyproject.toml, [tool.setuptools]).
 """
 from __future__ import annotations
 
-from importlib.resources import files
+import importlib.util
 from pathlib import Path
 
 
 def _folder(package: str) -> Path:
-    """The folder of the data package ``package``, as installed (a regular package on
-    the file system, so its `files` is a path)."""
-    return Path(str(files(package)))
+    """The folder of the data package ``package`` (a regular package, ``__init__.py`` its
+    origin) where the installed package has it; found, not imported. Not
+    `importlib.resources.files`, which costs the lean start 20-30 ms (zipfile, threading)."""
+    return Path(importlib.util.find_spec(package).origin).parent
 
 
 #: The FMU directory the commands use by default, relative to the current folder
