@@ -6,8 +6,8 @@ per study (`frequency_response`, `damping`, `kw2`, `comparison`, `robustness`, .
 verdict rule of the claims (`verdicts`), the throughput of study runs (`throughput`) and
 the command line (`cli`: ``python -m harness study``, ``python -m harness.studies``). It may import the runner (`harness.runner`), the layers
 below it (structure, definition, engine, the model package `semiactive`),
-`harness.paths`, the comparison tool it runs (`harness.compare`) and build_fmu.py (the
-controller FMUs); never the command line. A co-simulation task imports neither control
+`harness.paths`, the comparison tool it runs (`harness.compare`) and the builder
+(`harness.build`: the controller FMUs); never the command line. A co-simulation task imports neither control
 nor slycot: `semiactive.synthesis` is imported only where a synthesis is made or specified.
 """
 from harness import runner     # noqa: F401 -- ``studies.runner``: the runner the co-simulations call
