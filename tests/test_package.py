@@ -6,6 +6,7 @@ fresh virtual environment outside the checkout, its ``semiactive`` command build
 FMUs and runs, checks and compares them from another folder. setuptools builds the
 wheel without a warning, and the harness edits no ``sys.path``.
 """
+import json
 import os
 import re
 import shutil
@@ -122,6 +123,23 @@ def test_a_failed_build_says_why_in_one_line_and_leaves_no_folder(tmp_path, monk
     assert errors == ["install_loader: no C compiler (no-such-compiler); the FMUs' Linux loader is compiled at "
                       "build time with gcc (docs/interoperability.md)"], caplog.text
     assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("flags", [[], ["-S"]], ids=["another-checkout-installed", "nothing-installed"])
+def test_a_source_tree_on_pythonpath_finds_its_own_package_data(tmp_path, flags):
+    """A checkout put on PYTHONPATH (a Dask worker's, README) finds the files of its own
+    tree: where another checkout is installed (this one, editable), and with nothing
+    installed (``-S``: no site-packages)."""
+    other = tmp_path / "other"
+    for name in ("harness", "fmu_src", "scenarios"):
+        shutil.copytree(ROOT / name, other / name, ignore=shutil.ignore_patterns("__pycache__"))
+    names = ("FMU_SOURCES", "DESIGNS_DIR", "LOADER_SOURCE", "SYSTEMS_DIR", "SCENARIOS_DIR", "MAIN_SCENARIO")
+    probe = f"import json; from harness import paths; print(json.dumps([str(getattr(paths, n)) for n in {names!r}]))"
+    done = subprocess.run([sys.executable, *flags, "-c", probe], cwd=tmp_path, capture_output=True, text=True,
+                          env={**_env(), "PYTHONPATH": str(other)}, timeout=60)
+    assert done.returncode == 0, done.stderr[-2000:]
+    found = dict(zip(names, map(Path, json.loads(done.stdout)), strict=True))
+    assert all(path.is_relative_to(other) and path.exists() for path in found.values()), found
 
 
 def test_the_harness_and_the_build_script_edit_no_sys_path():

@@ -1,2 +1,0 @@
-"""The shipped scenarios, installed as the data package ``harness.scenarios``
-(pyproject.toml; `harness.paths.SCENARIOS_DIR`)."""
