@@ -20,10 +20,12 @@ from fmpy.util import read_csv
 from harness import runner
 from harness.__main__ import main
 from harness.definition.config import ConfigError
-from harness.engine.results import METRIC_SIGNALS, NonFiniteError, Result
-from harness.definition.scenario import SEED_MAX, Scenario
+from harness.definition.metrics import METRIC_SIGNALS
+from harness.engine.results import NonFiniteError, Result
+from harness.definition.scenario import Scenario
 from harness.engine.files import OutputError, atomic_file, output_dir, remove_stale_temporaries
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore, run_key
+from semiactive.road import SEED_RANGE
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "fmu_src"), str(ROOT)])}
@@ -89,6 +91,7 @@ WRITER = textwrap.dedent("""
     from harness import runner
     from harness.engine import results
     from harness.engine.results import Result
+    from harness.definition.metrics import METRIC_SIGNALS
     from harness.definition.scenario import Scenario
 
     out, stage = Path(sys.argv[1]), sys.argv[2]
@@ -114,8 +117,8 @@ WRITER = textwrap.dedent("""
             return dumps(data, **kw)
         runner.json.dumps = slow_dumps
     n = 3000
-    result = Result(np.arange(n + 1) * 1e-3, results.METRIC_SIGNALS,
-                    np.random.default_rng(1).normal(size=(n + 1, len(results.METRIC_SIGNALS))), {"steps": n})
+    result = Result(np.arange(n + 1) * 1e-3, METRIC_SIGNALS,
+                    np.random.default_rng(1).normal(size=(n + 1, len(METRIC_SIGNALS))), {"steps": n})
     runner.write_outputs(result, Scenario.from_data({"duration": 3.0}, "new run"), out)
 """)
 
@@ -290,7 +293,7 @@ def test_road_seeds_outside_the_fmi_integer_range_are_refused(seed):
     assert error.value.key == "road.seed"
     assert str(error.value) == (f"command line (over defaults): road.seed: {seed} is not allowed; "
                                 f"allowed: an integer from 0 to {2 ** 31 - 1}")
-    assert Scenario.from_data({"road": {"seed": SEED_MAX}}, "test").road.seed == SEED_MAX
+    assert Scenario.from_data({"road": {"seed": SEED_RANGE[1]}}, "test").road.seed == SEED_RANGE[1]
 
 
 def test_cli_refuses_a_seed_that_fmi2integer_would_wrap(tmp_path, caplog):
@@ -311,7 +314,7 @@ def test_a_recording_beyond_the_budget_is_refused_before_the_run(tmp_path):
                                           r"\d+ columns of them takes .* GiB; allowed: at most \d+ steps"):
         runner.run(huge, tmp_path)
     with pytest.raises(ConfigError, match=r"^test: duration: "):
-        runner.reference(huge)
+        runner.reference(huge, tmp_path)
 
 
 def test_cli_refuses_an_oversized_duration(fmu_dir, tmp_path, caplog):
