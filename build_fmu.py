@@ -12,8 +12,8 @@ import argparse
 import logging
 from pathlib import Path
 
-from harness.build import cli, designs
-from harness.build.designs import controller_designs  # noqa: F401  (re-exported)
+from harness.build import cli, design_files
+from harness.build.design_files import controller_designs  # noqa: F401  (re-exported)
 from harness.build.fmu import FMUS, OPTIONS, build_fmu, local_modules, model_package  # noqa: F401
 from harness.build.fmu import build as _build
 from harness.build.isolate import (HASH_DIGITS, SHARED_NAMES, SLAVE_MODULE, _imports_of,  # noqa: F401
@@ -39,8 +39,8 @@ def build(out: Path, names=tuple(FMUS), cache: Path = DEFAULT_CACHE, synthesize:
 
 
 def update_designs(cache: Path = DEFAULT_CACHE) -> dict[str, str]:
-    """`harness.build.designs.update_designs` into `DESIGNS_DIR` (read when called)."""
-    return designs.update_designs(cache, DESIGNS_DIR)
+    """`harness.build.design_files.update_designs` into `DESIGNS_DIR` (read when called)."""
+    return design_files.update_designs(cache, DESIGNS_DIR)
 
 
 def main(argv=None) -> int:

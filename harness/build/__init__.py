@@ -9,7 +9,7 @@ names of its own (`harness.build.isolate`), so that FMUs sharing one interpreter
 each other's code nor the installed package's (docs/fmus.md, "Self-contained").
 HinfController.fmu also carries its H-infinity designs as data
 (``resources/controllers/*.npz``): the shipped ones, or synthesised at build time and
-cached by their inputs (``--synthesize``, ``--cache``; `harness.build.designs`), so the
+cached by their inputs (``--synthesize``, ``--cache``; `harness.build.design_files`), so the
 FMU needs neither slycot nor control. With all three FMUs in the output directory, the
 closed loop of the paper's main scenario is written next to them as
 ``SemiActiveSuspension.ssp`` and ``OspSystemStructure.xml``, and that of the
@@ -25,6 +25,6 @@ C/C++ hosts"). `harness.build.fmu.build_fmu` does both for one slave script; the
 controller FMUs and the benchmark's FmiFloor.fmu are built with it too.
 
 The modules, by job: `fmu` (the builder), `isolate` (the FMU's code renamed), `loader`
-(the loader compiled and installed), `zips` (an FMU's archive rewritten), `designs` (the
+(the loader compiled and installed), `zips` (an FMU's archive rewritten), `design_files` (the
 controller's designs and their update), `cli` (the command line).
 """

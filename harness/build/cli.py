@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from harness.build.designs import DEFAULT_CACHE, update_designs
+from harness.build.design_files import DEFAULT_CACHE, update_designs
 from harness.build.fmu import FMUS, build
 from harness.paths import DEFAULT_FMUS, FMU_SOURCES
 

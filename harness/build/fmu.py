@@ -20,7 +20,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from harness.build.designs import DEFAULT_CACHE, controller_designs
+from harness.build.design_files import DEFAULT_CACHE, controller_designs
 from harness.build.isolate import isolate
 from harness.build.loader import install_loader
 from harness.paths import FMU_SOURCES
@@ -230,7 +230,7 @@ def build(out: Path, names=tuple(FMUS), cache: Path = DEFAULT_CACHE, synthesize:
     """Build the named FMUs into ``out`` (`build_fmu`) from the slave scripts of ``sources``
     (default: the installed package's, `harness.paths.FMU_SOURCES`); returns their paths.
     The controller carries the designs of ``sources/designs``, or with ``synthesize`` a
-    synthesis's now (`harness.build.designs.controller_designs`). Once all of them are in
+    synthesis's now (`harness.build.design_files.controller_designs`). Once all of them are in
     ``out``, also writes the system structure files there (`_write_structures`)."""
     out, sources = Path(out), Path(sources)
     out.mkdir(parents=True, exist_ok=True)
