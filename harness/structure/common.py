@@ -240,13 +240,13 @@ class Structure:
 
     def scenario_file(self) -> StructureFile:
         """The file as a scenario takes it (`StructureFile`): its system, its start values,
-        their scenario data (`scenario_data`) and the element of each, for the errors
+        their scenario data (`Structure.scenario_data`) and the element of each, for the errors
         `Scenario.from_data` raises when it checks them.
 
         Raises
         ------
         ConfigError
-            As `scenario_data`.
+            As `Structure.scenario_data`.
         """
         elements = {}
         for component, values in self.parameters.items():
