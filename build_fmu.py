@@ -16,8 +16,15 @@ from harness.build import cli, design_files
 from harness.build.design_files import controller_designs  # noqa: F401  (re-exported)
 from harness.build.fmu import FMUS, OPTIONS, build_fmu, local_modules, model_package  # noqa: F401
 from harness.build.fmu import build as _build
-from harness.build.isolate import (HASH_DIGITS, SHARED_NAMES, SLAVE_MODULE, _imports_of,  # noqa: F401
-                                   _rewrite_imports, content_hash, isolate)
+from harness.build.isolate import (  # noqa: F401
+    HASH_DIGITS,
+    SHARED_NAMES,
+    SLAVE_MODULE,
+    _imports_of,
+    _rewrite_imports,
+    content_hash,
+    isolate,
+)
 from harness.build.loader import REAL_SUFFIX, install_loader  # noqa: F401
 
 HERE = Path(__file__).resolve().parent
@@ -28,7 +35,7 @@ DEFAULT_CACHE = HERE / "build" / "cache"
 #: default install builds the FMUs without python-control and slycot; made by
 #: ``python build_fmu.py --update-designs`` ([synthesis] extra), ``designs.json`` holding
 #: the key each was made for (a synthesis's `semiactive.synthesis.design_key`, a reduced
-#: design's `semiactive.reduction.reduced_key`)
+#: design's `semiactive.balanced_truncation.reduced_key`)
 #: (tests/test_controller.py checks they are this code's).
 DESIGNS_DIR = SOURCES / "designs"
 

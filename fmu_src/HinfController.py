@@ -3,14 +3,14 @@ simple laws it is compared with, skyhook and SH-ADD (docs/controller.md).
 
 The H-infinity designs travel inside the FMU as data (``resources/controllers/*.npz``,
 written by build_fmu.py from ``semiactive.synthesis``), so the FMU needs numpy only; the
-laws are code (``semiactive.baselines``).
+laws are code (``semiactive.simple_laws``).
 """
 from pathlib import Path
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.default_experiment import DefaultExperiment
 
-from semiactive import assembly, baselines, fmi
+from semiactive import assembly, fmi, simple_laws
 from semiactive.controller import V_EPS, V_EPS_RANGE
 from semiactive.domain import CONTROLLER_RESOURCES, DESIGNS, STEP, WHEELS
 from semiactive.fmi import Variable, VariableTable
@@ -39,7 +39,7 @@ VARIABLES = (
              "stroke velocity below which the converter fades its force command out",
              min=V_EPS_RANGE[0], max=V_EPS_RANGE[1]),
     *(Variable(name, "parameter", default, unit, text, min=lo, max=hi)
-      for name, (default, (lo, hi), unit, text) in baselines.PARAMETERS.items()),
+      for name, (default, (lo, hi), unit, text) in simple_laws.PARAMETERS.items()),
 ) + tuple(Variable(f"a_z{i}", "input", 0.0, "m/s2", f"body vertical acceleration above the {w} wheel")
           for i, w in enumerate(WHEELS, 1)) \
   + tuple(Variable(f"v_s{i}", "input", 0.0, "m/s", f"{w} suspension stroke velocity")
@@ -55,7 +55,7 @@ VARIABLES = (
 
 @fmi.slave
 class HinfController(Fmi2Slave):
-    """Thin adapter over `semiactive.controller` and `semiactive.baselines` (the runtime of
+    """Thin adapter over `semiactive.controller` and `semiactive.simple_laws` (the runtime of
     the design built by `semiactive.assembly.controller`): measurements in, damping
     commands out."""
 

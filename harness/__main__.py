@@ -78,7 +78,8 @@ def version() -> str:
     """The package's version: the installed distribution's (importlib.metadata), whose one
     home is pyproject.toml's ``version``; read from that file where the project runs from
     its source tree without being installed (``PYTHONPATH``, as on a Dask worker)."""
-    from importlib.metadata import PackageNotFoundError, version as installed
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as installed
 
     try:
         return installed(DISTRIBUTION)
@@ -185,8 +186,8 @@ def _run(args) -> int:
 
 
 def _compare(args) -> int:
-    from harness.compare import compare
     from harness.definition.scenario import parse_override
+    from harness.design_report import compare
 
     overrides = dict(parse_override(text) for text in args.set)
     fmus = fmu_directory(args.fmus)
@@ -239,8 +240,9 @@ def _build_arguments(build) -> None:
 
 
 def _run_arguments(run) -> None:
-    from harness.engine.system import SCHEMES
     from semiactive.domain import DESIGNS, PHASES
+
+    from harness.engine.system import SCHEMES
 
     run.add_argument("scenario", nargs="?", type=Path, metavar="SCENARIO.toml",
                      help="scenario file (default: the built-in defaults, docs/cosimulation.md)")

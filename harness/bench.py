@@ -3,7 +3,7 @@
 
 20 s of the antiphase road at 1 ms with design hinf_susp (passive while the controller
 FMU is not built). Each repeat runs the co-simulation and then the monolithic loop
-`semiactive.closed_loop.simulate` on the same scenario; medians over the repeats. Wall
+`semiactive.closed_loop.simulate_monolithic` on the same scenario; medians over the repeats. Wall
 time is what a user waits; process CPU time is nearly independent of other load on the
 machine, so both are reported. docs/performance.md records the figures.
 
@@ -28,10 +28,10 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from harness import runner
-from harness.compare import available_designs
-from harness.paths import FMU_SOURCES, SCENARIOS_DIR
-from harness.engine.fmu import Slave
 from harness.definition.scenario import Scenario
+from harness.design_report import available_designs
+from harness.engine.fmu import Slave
+from harness.paths import FMU_SOURCES, SCENARIOS_DIR
 
 FLOOR_SOURCE = FMU_SOURCES / "FmiFloor.py"
 

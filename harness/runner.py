@@ -6,8 +6,8 @@ import json
 import logging
 import math
 import tempfile
-import tomllib
 import time as clock
+import tomllib
 import zipfile
 from dataclasses import replace
 from functools import partial
@@ -15,20 +15,20 @@ from pathlib import Path
 
 import numpy as np
 
-
+from harness import structure
 from harness.definition.config import ConfigError, toml_text
 from harness.definition.mapping import PAPER_FMUS, bound
+from harness.definition.metrics import METRIC_SIGNALS, finite_metrics, tension_warning
+from harness.definition.scenario import Scenario
+from harness.definition.systems import load_system
+from harness.engine.csv_stream import CsvStream
+from harness.engine.csv_stream import available as csv_stream_available
+from harness.engine.files import output_dir, write_atomic
 from harness.engine.fmu import StartValueError, read_description
 from harness.engine.master import simulate, step_count
-from harness.definition.metrics import METRIC_SIGNALS, finite_metrics, tension_warning
 from harness.engine.results import Result, write_csv
-from harness import structure
-from harness.definition.scenario import Scenario
-from harness.engine.csv_stream import CsvStream, available as csv_stream_available
-from harness.engine.files import output_dir, write_atomic
-from harness.structure import is_structure_file
-from harness.definition.systems import load_system
 from harness.engine.system import System, split
+from harness.structure import is_structure_file
 
 log = logging.getLogger(__name__)
 CONTROLLER_FMU = PAPER_FMUS["controller"]
@@ -119,9 +119,9 @@ def _system_and_fmus(scenario: Scenario, fmu_dir):
 def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None = None,
         on_rows=None) -> Result:
     """Co-simulate the scenario with the FMUs in ``fmu_dir`` (see `harness.engine.master.simulate`);
-    ``scheme`` (else the scenario's ``scheme``, if any) replaces the system's coupling scheme. A scenario whose system is a system
-    structure file runs that file's FMUs (``fmu_dir`` is not used). ``on_rows`` is the
-    master's (e.g. a `csv_stream`)."""
+    ``scheme`` (else the scenario's ``scheme``, if any) replaces the system's coupling
+    scheme. A scenario whose system is a system structure file runs that file's FMUs
+    (``fmu_dir`` is not used). ``on_rows`` is the master's (e.g. a `csv_stream`)."""
     with _system_and_fmus(scenario, fmu_dir) as (system, directory):
         scheme = scheme or scenario.scheme
         if scheme is not None:
@@ -226,7 +226,7 @@ def _assembled(component: str, built):
 
 
 def reference(scenario: Scenario, fmu_dir, scheme: str = "gauss-seidel") -> Result:
-    """The scenario run by the monolithic loop `semiactive.closed_loop.simulate`.
+    """The scenario run by the monolithic loop `semiactive.closed_loop.simulate_monolithic`.
 
     The model objects are built by the FMUs' own assembly (`semiactive.assembly`) from
     the very start values the FMUs get (`fmu_start_values`: the scenario's over the FMUs'
@@ -253,7 +253,7 @@ def reference(scenario: Scenario, fmu_dir, scheme: str = "gauss-seidel") -> Resu
     # The model objects here, not at the top: `run` needs none of them (and scipy.linalg
     # loads with the plant FMU), a lean start (docs/performance.md).
     from semiactive import assembly
-    from semiactive.closed_loop import simulate as closed_loop
+    from semiactive.closed_loop import simulate_monolithic as closed_loop
     from semiactive.plant import PLANT_OUTPUT_NAMES
 
     t_wall = clock.perf_counter()
@@ -345,15 +345,17 @@ def write_outputs(result: Result, scenario: Scenario, out_dir, fmu_dir=None,
     """Write ``scenario.toml`` (`write_inputs`: the resolved scenario, with the start values
     if ``fmu_dir`` is given), ``timeseries.csv`` (the scenario's recorded variables, every
     ``record.every``-th row; written during the run by ``stream`` if given, `csv_stream`)
-    and ``metrics.json`` into ``out_dir``; returns the metrics. The labels of the metrics (``design``, ``road``, ``system``, ``scenario``) are those of
-    the recorded scenario: what commands the dampers (`design_label`), its road phase,
-    system and file name (``scenario_source``: where the scenario was read from).
+    and ``metrics.json`` into ``out_dir``; returns the metrics. The labels of the metrics
+    (``design``, ``road``, ``system``, ``scenario``) are those of the recorded scenario:
+    what commands the dampers (`design_label`), its road phase, system and file name
+    (``scenario_source``: where the scenario was read from).
 
     Each file is written atomically, the metrics last and with the SHA-256 of the CSV
     (``timeseries_sha256``); an old ``metrics.json`` is removed once the new CSV is
-    complete, right before the new ``scenario.toml`` and then the CSV replace the old. So a ``metrics.json`` always describes
-    the ``timeseries.csv`` beside it, and a run killed while writing leaves the old pair,
-    the new pair, or a whole CSV without metrics -- never a cut-off CSV. Tires in tension
+    complete, right before the new ``scenario.toml`` and then the CSV replace the old. So a
+    ``metrics.json`` always describes the ``timeseries.csv`` beside it, and a run killed
+    while writing leaves the old pair, the new pair, or a whole CSV without metrics --
+    never a cut-off CSV. Tires in tension
     past `harness.definition.metrics.tension_warning`'s threshold are logged as a warning.
 
     Raises

@@ -110,7 +110,8 @@ def test_a_variant_without_a_controller_is_reported_failed_and_the_others_graded
         for d, k in DESIGNS:
             failed = v == "no_force_lag" and d == "hinf_susp"
             syn = study.synthesis(v, d, k)
-            runs.records[run_key(syn)] = record(syn, status=FAILED, error={"type": "SynthesisError", "message": "none"}) \
+            runs.records[run_key(syn)] = record(syn, status=FAILED,
+                                                error={"type": "SynthesisError", "message": "none"}) \
                 if failed else record(syn, status=OK, result={"gamma": 1.0, "order": 1, "loop_radius": 0.5,
                                                               "unstable_poles": 0, "fastest_pole_hz": 1.0})
             for s in study.seeds:
@@ -143,7 +144,8 @@ def test_the_ratio_is_graded_with_the_margin_and_the_sizes_say_whose_they_are(tm
                                                                         "unstable_poles": 0, "fastest_pole_hz": 1.0})
             for s, r in zip(study.seeds, ratios[v]):
                 spec = study.spec(v, d, k, s)
-                runs.records[run_key(spec)] = record(spec, status=OK, result={"ay_wd_rms": r if d == "hinf_susp" else 1.0})
+                runs.records[run_key(spec)] = record(spec, status=OK,
+                                                     result={"ay_wd_rms": r if d == "hinf_susp" else 1.0})
     results, summary = study.report(runs, tmp_path)
     inside, beyond = results["variants"]["baseline"], results["variants"]["no_force_lag"]
     assert 1.0 < inside["ratio"]["low"] < 1.01 and inside["ratio"]["contradicted"] is False   # inside the 1 %

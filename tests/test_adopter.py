@@ -12,7 +12,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-import yaml         # PyYAML: a dependency of dask, so of every install (not of the project itself)
+import yaml  # PyYAML: a dependency of dask, so of every install (not of the project itself)
 
 from harness import __main__ as cli
 
@@ -36,7 +36,8 @@ def section(text: str, heading: str) -> str:
 
 def paper_title() -> str:
     """The paper's title as the README's first paragraph quotes it."""
-    return re.search(r'the paper "([^"]+)"', " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())).group(1)
+    readme = " ".join((ROOT / "README.md").read_text(encoding="utf-8").split())
+    return re.search(r'the paper "([^"]+)"', readme).group(1)
 
 
 def test_version_prints_the_version_of_pyproject_toml():

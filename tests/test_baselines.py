@@ -1,4 +1,4 @@
-"""The simple semi-active laws (semiactive.baselines): their sign conventions and branches,
+"""The simple semi-active laws (semiactive.simple_laws): their sign conventions and branches,
 the body-velocity estimator against the plant's own body velocity, the physics (a
 skyhook damps the body), the FMU against the monolithic loop, and the baselines study."""
 import json
@@ -9,32 +9,33 @@ import pytest
 from distributed import Client
 from scipy.signal import bilinear, butter, lfilter, sosfiltfilt
 
-from harness import runner
-from harness.engine.fmu import Slave
-from harness.definition.scenario import Scenario
-from harness.studies import dask_client, run_study
-from harness.studies.baselines import TUNING, Baselines, mean_ci
-from harness.studies.store import run_key
-from semiactive import baselines
-from semiactive.closed_loop import simulate
+from semiactive import simple_laws
+from semiactive.closed_loop import simulate_monolithic
 from semiactive.controller import PassiveController
 from semiactive.domain import DESIGNS, LAW_DESIGNS, STEP
 from semiactive.parameters import PlantParams
 from semiactive.plant import DiscretePlant
 from semiactive.road import RoadInput, RoadProfile
 
+from harness import runner
+from harness.definition.scenario import Scenario
+from harness.engine.fmu import Slave
+from harness.studies import dask_client, run_study
+from harness.studies.baselines import TUNING, Baselines, mean_ci
+from harness.studies.store import run_key
+
 P = PlantParams()
 C_MIN, C_MAX = P.damper.c_min, P.damper.c_max
 
 
 def law(design, **kw):
-    return baselines.law_runtime(design, P.damper.passive, C_MIN, C_MAX, STEP, **kw)
+    return simple_laws.law_runtime(design, P.damper.passive, C_MIN, C_MAX, STEP, **kw)
 
 
 def test_the_laws_are_designs_with_their_parameters_in_the_fmu():
     assert set(LAW_DESIGNS) == {"skyhook", "sh_add"} and set(LAW_DESIGNS) <= set(DESIGNS)
-    assert set(TUNING.values()) == set(baselines.PARAMETERS)
-    for default, (lo, hi), _, _ in baselines.PARAMETERS.values():
+    assert set(TUNING.values()) == set(simple_laws.PARAMETERS)
+    for default, (lo, hi), _, _ in simple_laws.PARAMETERS.values():
         assert lo < default < hi
 
 
@@ -44,13 +45,13 @@ def test_corner_masses_carry_the_body_by_the_lever_rule():
     assert m.sum() == pytest.approx(v.M_b, rel=1e-12)
     assert 2 * m[0] * v.l_f == pytest.approx(2 * m[2] * v.l_r, rel=1e-12)      # moments about the CoG
     # c_sky = zeta x critical damping 2 sqrt(K m) of each corner's body mass.
-    c = baselines.skyhook_damping(0.5)
+    c = simple_laws.skyhook_damping(0.5)
     assert c[0] == c[1] and c[2] == c[3]
     assert c[0] == pytest.approx(0.5 * 2 * math.sqrt(v.K_f * m[0]), rel=1e-12)
-    body, wheel = baselines.corner_frequencies(P)
+    body, wheel = simple_laws.corner_frequencies(P)
     # The quarter car's body mode (1.2 Hz) and wheel hop (12 Hz) of docs/controller.md §2.
     assert np.all((1.1 < body) & (body < 1.4)) and np.all((11.0 < wheel) & (wheel < 13.0))
-    assert baselines.crossover_hz(P) == pytest.approx(np.mean(np.sqrt(body * wheel)))
+    assert simple_laws.crossover_hz(P) == pytest.approx(np.mean(np.sqrt(body * wheel)))
 
 
 def test_skyhook_asks_for_the_sky_force_where_a_damper_can_give_it():
@@ -112,11 +113,11 @@ def test_the_estimator_is_the_plants_body_velocity_in_the_body_band():
     1.2e-4)."""
     plant = DiscretePlant(P, STEP)
     road = RoadInput(RoadProfile.iso8608("C", seed=3), P.V, P.vehicle.wheelbase, "coordinate")
-    out = simulate(plant, road, PassiveController(P.damper.passive), 20000)
-    estimator = baselines.BodyVelocityEstimator(baselines.ESTIMATOR_HZ, STEP)
+    out = simulate_monolithic(plant, road, PassiveController(P.damper.passive), 20000)
+    estimator = simple_laws.BodyVelocityEstimator(simple_laws.ESTIMATOR_HZ, STEP)
     a_z = np.column_stack([out[f"a_z{i}"] for i in (1, 2, 3, 4)])
     v_hat = np.array([list(estimator.step(a)) for a in a_z])
-    w_h = 2 * np.pi * baselines.ESTIMATOR_HZ
+    w_h = 2 * np.pi * simple_laws.ESTIMATOR_HZ
     b, a = bilinear([1.0, 0.0], [1.0, w_h], fs=1 / STEP)
     f = np.linspace(1.0, 2.0, 11)
     H = 2j * np.pi * f / (2j * np.pi * f + w_h)
@@ -140,7 +141,7 @@ class _Bump:
         return (z, z, z, z)
 
 
-class _AntiSkyhook(baselines.Skyhook):
+class _AntiSkyhook(simple_laws.Skyhook):
     """Skyhook with the body velocity's sign wrong: the force pushes the body along v_b."""
 
     def law(self, v_b, a_b, v_s):
@@ -148,7 +149,7 @@ class _AntiSkyhook(baselines.Skyhook):
 
 
 def _body_velocity_rms_after_bump(controller) -> float:
-    out = simulate(DiscretePlant(P, STEP), _Bump(), controller, 4000)
+    out = simulate_monolithic(DiscretePlant(P, STEP), _Bump(), controller, 4000)
     return float(np.sqrt(np.mean(out["dz_cg"][1000:] ** 2)))      # the free decay, 1-4 s
 
 
@@ -161,7 +162,7 @@ def test_skyhook_damps_the_body_more_than_passive_and_the_least_damping():
     passive = _body_velocity_rms_after_bump(PassiveController(P.damper.passive))
     sky = _body_velocity_rms_after_bump(law("skyhook"))
     anti_rms = _body_velocity_rms_after_bump(_AntiSkyhook(P.damper.passive, C_MIN, C_MAX, STEP,
-                                                          baselines.skyhook_damping(baselines.ZETA_SKY)))
+                                                          simple_laws.skyhook_damping(simple_laws.ZETA_SKY)))
     assert sky < 0.6 * passive < passive < c_min, (sky, passive, c_min)
     assert anti_rms > 3 * passive, (anti_rms, passive)
 

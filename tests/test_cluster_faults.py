@@ -29,7 +29,7 @@ import pytest
 from distributed import Client
 
 from harness import studies
-from harness.studies import Damping, cosim_spec, dask_client, execute, run_study, scenario_data
+from harness.studies import Damping, cosim_spec, dask_client, execute, run_study, study_scenario
 from harness.studies.execute import record
 from harness.studies.faults import KILLED, ClusterFault
 from harness.studies.store import FAILED, OK, RunStore
@@ -231,7 +231,7 @@ def slow_task():
 
 
 def specs(n: int) -> list[dict]:
-    return [cosim_spec(scenario_data("antiphase", 2.0, seed=seed)) for seed in range(1, n + 1)]
+    return [cosim_spec(study_scenario("antiphase", 2.0, seed=seed)) for seed in range(1, n + 1)]
 
 
 @pytest.mark.slow

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from harness import compare as cmp
-from harness.definition.metrics import T_SKIP
 from semiactive.domain import DESIGNS, LAW_DESIGNS
+
+from harness import design_report as cmp
+from harness.definition.metrics import T_SKIP
 
 DURATION = 6.0
 PNG = b"\x89PNG\r\n\x1a\n"

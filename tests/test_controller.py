@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from semiactive import controller as controller_module, equivalence, reduction, synthesis
-from semiactive.closed_loop import simulate
-from semiactive.controller import (DiscreteController, HinfRuntime, PassiveController,
-                                   linear_bilinear)
+from semiactive import balanced_truncation, equivalence, synthesis
+from semiactive import controller as controller_module
+from semiactive.closed_loop import simulate_monolithic
+from semiactive.controller import DiscreteController, HinfRuntime, PassiveController, linear_bilinear
 from semiactive.domain import MATRIX_DESIGNS
 from semiactive.iso2631 import weighted_rms
 from semiactive.parameters import PlantParams
@@ -179,7 +179,7 @@ T_SKIP = 1.0       # s dropped before the RMS: "after the first second"
 def _metric(controller, phase, seed):
     p = PlantParams()   # the real vehicle always has the suspension model
     road = RoadInput(RoadProfile.iso8608("C", seed), p.V, p.vehicle.wheelbase, phase)
-    out = simulate(DiscretePlant(p, DT), road, controller, int(round(T_END / DT)))
+    out = simulate_monolithic(DiscretePlant(p, DT), road, controller, int(round(T_END / DT)))
     if phase == "coordinate":
         return weighted_rms(out["a_z"], DT, "Wk", T_SKIP)
     return weighted_rms(out["a_y"], DT, "Wd", T_SKIP)
@@ -232,10 +232,10 @@ def test_the_shipped_designs_are_this_codes_synthesis(controllers, design):
     assert equivalence.same_design(shipped, fresh), equivalence.differences(shipped, fresh)
 
 
-@pytest.mark.parametrize("name", tuple(reduction.REDUCED))
+@pytest.mark.parametrize("name", tuple(balanced_truncation.REDUCED))
 def test_the_shipped_reduced_designs_are_this_codes_reduction(controllers, name):
     """A reduced design in fmu_src/designs is keyed by its full design's synthesis key, the
-    reduction code and its order (`reduction.reduced_key`), and is the reduction of this
+    reduction code and its order (`balanced_truncation.reduced_key`), and is the reduction of this
     code's synthesis: the same design in any state basis (a balanced basis is defined up to
     the signs of its states, which another BLAS may flip), as for the full designs."""
     import json
@@ -244,19 +244,20 @@ def test_the_shipped_reduced_designs_are_this_codes_reduction(controllers, name)
     designs = Path(__file__).resolve().parents[1] / "fmu_src" / "designs"
     keys = json.loads((designs / "designs.json").read_text())
     assert set(keys) == set(MATRIX_DESIGNS)
-    full_key = synthesis.design_key(synthesis.design_inputs(reduction.REDUCED[name].full))
-    assert keys[name] == reduction.reduced_key(name, full_key) == reduction.matrix_design_key(name), \
+    full_key = synthesis.design_key(synthesis.design_inputs(balanced_truncation.REDUCED[name].full))
+    assert (keys[name] == balanced_truncation.reduced_key(name, full_key)
+            == balanced_truncation.matrix_design_key(name)), \
         "the shipped reduced design is stale: python build_fmu.py --update-designs"
     shipped = DiscreteController.load(designs / f"{name}.npz")
-    fresh = reduction.reduced_design(name, controllers[reduction.REDUCED[name].full])
-    assert shipped.order == fresh.order == reduction.REDUCED[name].order
+    fresh = balanced_truncation.reduced_design(name, controllers[balanced_truncation.REDUCED[name].full])
+    assert shipped.order == fresh.order == balanced_truncation.REDUCED[name].order
     assert equivalence.same_design(shipped, fresh), equivalence.differences(shipped, fresh)
 
 
 def test_a_reduced_key_changes_with_its_full_design_and_order(monkeypatch):
-    name = next(iter(reduction.REDUCED))
-    key = reduction.reduced_key(name, "a" * 64)
-    assert reduction.reduced_key(name, "b" * 64) != key
-    spec = reduction.REDUCED[name]
-    monkeypatch.setitem(reduction.REDUCED, name, reduction.Reduced(spec.full, spec.order + 1))
-    assert reduction.reduced_key(name, "a" * 64) != key
+    name = next(iter(balanced_truncation.REDUCED))
+    key = balanced_truncation.reduced_key(name, "a" * 64)
+    assert balanced_truncation.reduced_key(name, "b" * 64) != key
+    spec = balanced_truncation.REDUCED[name]
+    monkeypatch.setitem(balanced_truncation.REDUCED, name, balanced_truncation.Reduced(spec.full, spec.order + 1))
+    assert balanced_truncation.reduced_key(name, "a" * 64) != key

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from semiactive import baselines, designs, domain
+from semiactive import designs, domain, simple_laws
 from semiactive.designs import CATALOGUE, Design
 from semiactive.parameters import PlantParams
 
@@ -32,38 +32,38 @@ def test_the_catalogue_needs_only_the_standard_library():
 
 def test_the_matrix_designs_are_what_the_synthesis_and_the_reduction_build():
     pytest.importorskip("control")
-    from semiactive import reduction, synthesis
+    from semiactive import balanced_truncation, synthesis
     for d in CATALOGUE:
         if d.kind != "matrix":
             continue
         full = d.reduced_from or d.name
         assert synthesis.DESIGNS[full].use_suspension_model is d.suspension_model, d.name
-        assert (d.name in reduction.REDUCED) == (d.reduced_from is not None), d.name
+        assert (d.name in balanced_truncation.REDUCED) == (d.reduced_from is not None), d.name
         if d.reduced_from is not None:
-            assert reduction.REDUCED[d.name].full == d.reduced_from
+            assert balanced_truncation.REDUCED[d.name].full == d.reduced_from
     assert set(synthesis.DESIGNS) == {d.name for d in CATALOGUE if d.kind == "matrix" and d.reduced_from is None}
 
 
 def test_each_law_names_its_function_and_its_parameters():
     laws = [d for d in CATALOGUE if d.kind == "law"]
-    assert sorted(p for d in laws for p in d.parameters) == sorted(baselines.PARAMETERS)
+    assert sorted(p for d in laws for p in d.parameters) == sorted(simple_laws.PARAMETERS)
     for d in laws:
-        build = getattr(baselines, d.law)
+        build = getattr(simple_laws, d.law)
         assert list(inspect.signature(build).parameters)[4:] == list(d.parameters), d.name
 
 
 def test_law_runtime_builds_each_law_from_its_entry():
     p = PlantParams().damper
-    sky = baselines.law_runtime("skyhook", p.passive, 300.0, 4000.0, 1e-3, zeta_sky=0.5, f_cross=9.0)
-    assert isinstance(sky, baselines.Skyhook) and sky.c_sky == baselines.skyhook_damping(0.5)
-    add = baselines.law_runtime("sh_add", p.passive, 300.0, 4000.0, 1e-3, zeta_sky=0.5, f_cross=2.0)
-    assert isinstance(add, baselines.ShAdd) and add.alpha2 == (2.0 * 3.141592653589793 * 2.0) ** 2
-    assert baselines.law_runtime("skyhook", p.passive, 300.0, 4000.0, 1e-3).c_sky == baselines.skyhook_damping(
-        baselines.ZETA_SKY)
+    sky = simple_laws.law_runtime("skyhook", p.passive, 300.0, 4000.0, 1e-3, zeta_sky=0.5, f_cross=9.0)
+    assert isinstance(sky, simple_laws.Skyhook) and sky.c_sky == simple_laws.skyhook_damping(0.5)
+    add = simple_laws.law_runtime("sh_add", p.passive, 300.0, 4000.0, 1e-3, zeta_sky=0.5, f_cross=2.0)
+    assert isinstance(add, simple_laws.ShAdd) and add.alpha2 == (2.0 * 3.141592653589793 * 2.0) ** 2
+    assert simple_laws.law_runtime("skyhook", p.passive, 300.0, 4000.0, 1e-3).c_sky == simple_laws.skyhook_damping(
+        simple_laws.ZETA_SKY)
     with pytest.raises(ValueError, match=r"^design 'hinf_susp' is not a law: skyhook or sh_add$"):
-        baselines.law_runtime("hinf_susp", p.passive, 300.0, 4000.0, 1e-3)
+        simple_laws.law_runtime("hinf_susp", p.passive, 300.0, 4000.0, 1e-3)
     with pytest.raises(TypeError, match=r"no law parameter zeta; allowed: zeta_sky, f_cross"):
-        baselines.law_runtime("skyhook", p.passive, 300.0, 4000.0, 1e-3, zeta=1.0)
+        simple_laws.law_runtime("skyhook", p.passive, 300.0, 4000.0, 1e-3, zeta=1.0)
 
 
 def test_a_wrong_entry_is_refused_naming_the_design():
@@ -74,9 +74,9 @@ def test_a_wrong_entry_is_refused_naming_the_design():
 
 
 def test_compare_and_the_studies_draw_the_catalogue_s_styles():
-    from harness import compare
+    from harness import design_report
     from harness.studies import robustness
-    assert compare.STYLES is designs.STYLES and robustness.STYLES is designs.STYLES
-    assert compare.LABELS is designs.LABELS
-    assert compare.PLOTTED == ("passive", "hinf_susp", "hinf_nosusp", "skyhook", "sh_add")
+    assert design_report.STYLES is designs.STYLES and robustness.STYLES is designs.STYLES
+    assert design_report.LABELS is designs.LABELS
+    assert design_report.PLOTTED == ("passive", "hinf_susp", "hinf_nosusp", "skyhook", "sh_add")
     assert designs.STYLES["sh_add"] == {"color": "tab:orange", "linestyle": (0, (5, 2, 1, 2, 1, 2)), "lw": 0.9}

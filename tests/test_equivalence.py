@@ -7,10 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import build_fmu
 from semiactive import equivalence
 from semiactive.controller import DiscreteController
 from semiactive.domain import MATRIX_DESIGNS
+
+import build_fmu
 
 DESIGNS_DIR = Path(__file__).resolve().parents[1] / "fmu_src" / "designs"
 
@@ -79,7 +80,7 @@ def test_the_response_is_the_controllers_at_its_frequencies():
 @pytest.fixture()
 def designs_copy(tmp_path, monkeypatch):
     """build_fmu.DESIGNS_DIR as a copy of the shipped designs."""
-    pytest.importorskip("slycot")          # update_designs imports semiactive.reduction
+    pytest.importorskip("slycot")          # update_designs imports semiactive.balanced_truncation
     folder = tmp_path / "designs"
     folder.mkdir()
     for path in DESIGNS_DIR.iterdir():
@@ -89,7 +90,7 @@ def designs_copy(tmp_path, monkeypatch):
 
 
 def test_update_designs_keeps_a_shipped_design_it_synthesises_in_another_basis(designs_copy, monkeypatch):
-    from semiactive import reduction
+    from semiactive import balanced_truncation
 
     before = {p.name: p.read_bytes() for p in designs_copy.glob("*.npz")}
     changed = "hinf_nosusp"
@@ -98,7 +99,7 @@ def test_update_designs_keeps_a_shipped_design_it_synthesises_in_another_basis(d
         c = _shipped(name)
         c = _in_basis(c, _sign_flips(c.order, 2))
         return replace(c, gamma=c.gamma * 1.001) if name == changed else c
-    monkeypatch.setattr(reduction, "matrix_design", matrix_design)
+    monkeypatch.setattr(balanced_truncation, "matrix_design", matrix_design)
     keys = build_fmu.update_designs(cache=designs_copy / "unused")
     assert set(keys) == set(MATRIX_DESIGNS)
     after = {p.name: p.read_bytes() for p in designs_copy.glob("*.npz")}

@@ -5,13 +5,13 @@ import json
 import numpy as np
 import pytest
 
-from harness.studies import FrequencyResponse, run_study
-from harness.studies.cli import main
-from harness.studies.figures import (GENERATED_BAND, class_boundaries, lag_response, minus_3db_hz, profile_psd,
-                                     rear_lag)
 from semiactive.domain import STEP
 from semiactive.parameters import PlantParams
 from semiactive.road import N0, ROAD_CLASSES, RoadInput, RoadProfile, class_psd_level
+
+from harness.studies import FrequencyResponse, run_study
+from harness.studies.cli import main
+from harness.studies.figures import GENERATED_BAND, class_boundaries, lag_response, minus_3db_hz, profile_psd, rear_lag
 
 FIGURES = ("fig04_road_psd.png", "fig05_road_profiles.png", "fig07_weights_sensitivity.png", "fig13_weights.png",
            "fig15_damper.png")

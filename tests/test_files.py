@@ -17,15 +17,16 @@ import numpy as np
 import pytest
 from fmpy.util import read_csv
 
+from semiactive.road import SEED_RANGE
+
 from harness import runner
 from harness.__main__ import main
 from harness.definition.config import ConfigError
 from harness.definition.metrics import METRIC_SIGNALS
-from harness.engine.results import NonFiniteError, Result
 from harness.definition.scenario import Scenario
 from harness.engine.files import OutputError, atomic_file, output_dir, remove_stale_temporaries
+from harness.engine.results import NonFiniteError, Result
 from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore, run_key
-from semiactive.road import SEED_RANGE
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "fmu_src"), str(ROOT)])}

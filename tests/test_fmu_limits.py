@@ -52,7 +52,7 @@ def _errors(slave) -> list[str]:
 
 
 def test_a_step_an_ulp_off_keeps_the_discretisation_and_a_new_step_rebuilds_it(monkeypatch):
-    from semiactive.plant import DiscretePlant      # what the slave script imports (the source tree)
+    from semiactive.plant import DiscretePlant  # what the slave script imports (the source tree)
 
     rebuilt = []
     plain = DiscretePlant.with_step

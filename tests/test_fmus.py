@@ -7,10 +7,11 @@ import numpy as np
 import pytest
 from fmpy.validation import validate_fmu
 
-from harness.engine.fmu import FmuError, Slave
 from semiactive.parameters import PlantParams
 from semiactive.plant import PLANT_OUTPUT_INDEX, DiscretePlant
 from semiactive.road import RoadInput, RoadProfile
+
+from harness.engine.fmu import FmuError, Slave
 
 FMU_NAMES = ("VehiclePlant", "Road")
 DT = 1e-3
@@ -181,8 +182,8 @@ def test_plant_refuses_to_publish_a_state_that_is_no_longer_finite(fmu_dir):
 
 
 def _rms_by_step(fmu_dir, phase, names, steps):
-    from harness.engine.master import simulate
     from harness.definition.systems import load_system
+    from harness.engine.master import simulate
     out = {}
     for h in steps:
         r = simulate(load_system("road_plant"), fmu_dir, 10.0, step=h, parameters={"road": {"phase": phase}},

@@ -10,17 +10,17 @@ import pytest
 from fmpy.util import read_csv
 
 from harness import runner
-from harness.engine import master
-from harness.paths import SYSTEMS_DIR
 from harness.__main__ import main
 from harness.definition.config import ConfigError
-from harness.engine.fmu import FmuError
-from harness.engine.master import Event, simulate
 from harness.definition.metrics import METRIC_SIGNALS
-from harness.engine.results import Result, write_csv
 from harness.definition.scenario import DESIGNS, Scenario
 from harness.definition.systems import load_system
+from harness.engine import master
+from harness.engine.fmu import FmuError
+from harness.engine.master import Event, simulate
+from harness.engine.results import Result, write_csv
 from harness.engine.system import SCHEMES
+from harness.paths import SYSTEMS_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
@@ -272,7 +272,8 @@ def test_the_road_fmu_s_random_amplitudes_are_the_python_road_s(fmu_dir):
 def test_road_holding_metrics_of_the_cosimulation_equal_the_monolithic_loop_s(fmu_dir):
     from harness.definition.metrics import metrics
     s = Scenario.from_data({"duration": 3.0, "road": {"phase": "antiphase", "class": "D"}}, "test")
-    cosim, ref = metrics(runner.run(s, fmu_dir), s.plant_params()), metrics(runner.reference(s, fmu_dir), s.plant_params())
+    cosim = metrics(runner.run(s, fmu_dir), s.plant_params())
+    ref = metrics(runner.reference(s, fmu_dir), s.plant_params())
     keys = ("ay_meas_wd_rms", "tire_load_rms_front", "tire_load_rms_rear", "tire_tension_fraction_any")
     assert cosim["tire_load_rms_front"] > 0.1
     for key in keys:
@@ -280,9 +281,10 @@ def test_road_holding_metrics_of_the_cosimulation_equal_the_monolithic_loop_s(fm
 
 
 def test_the_plant_fmu_s_tire_liftoff_is_the_python_plant_s(fmu_dir):
-    from harness.engine.fmu import Slave
     from semiactive.parameters import PlantParams
     from semiactive.plant import PLANT_OUTPUT_INDEX, DiscretePlant
+
+    from harness.engine.fmu import Slave
     h, n = 1e-3, 600
     p = PlantParams()
     x = p.V * (np.arange(n) + 1) * h            # a 10 cm bump under the front wheels at 5 m

@@ -249,8 +249,8 @@ import pytest  # noqa: E402
 from fmpy import read_model_description  # noqa: E402
 
 from harness import runner, structure  # noqa: E402
-from harness.check import check_structure  # noqa: E402
 from harness.__main__ import main as cli  # noqa: E402
+from harness.check import check_structure  # noqa: E402
 from harness.definition.config import ConfigError  # noqa: E402
 from harness.definition.scenario import Scenario  # noqa: E402
 from harness.definition.systems import load_system  # noqa: E402
@@ -374,7 +374,7 @@ def test_files_hold_the_system_and_the_scenario(files, kind):
     assert (st.start, st.stop, st.step) == (0.0, scenario.duration, scenario.step)
     assert st.parameters == scenario.parameters(system)
     # ... and read back, the scenario of the main run.
-    back = Scenario.from_data(st.scenario_data(), str(files[kind]))
+    back = Scenario.from_data(st.as_scenario_data(), str(files[kind]))
     for key in ("design", "speed", "duration", "step", "road", "plant", "controller"):
         assert getattr(back, key) == getattr(scenario, key), key
 
@@ -464,7 +464,7 @@ def test_each_scenario_has_an_archive_whose_parameter_set_is_named_after_it(arch
     st = structure.read(archives[stem])
     assert st.parameter_set == stem
     scenario = Scenario.load(ROOT / "scenarios" / f"{stem}.toml")
-    back = Scenario.from_data(st.scenario_data(), str(archives[stem]))
+    back = Scenario.from_data(st.as_scenario_data(), str(archives[stem]))
     for key in ("design", "speed", "duration", "step", "road", "plant", "controller"):
         assert getattr(back, key) == getattr(scenario, key), key
 

@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from semiactive.parameters import PlantParams
+
 from harness import runner
 from harness.definition import metrics as catalogue
 from harness.definition.metrics import CATALOGUE, COMPUTED, METRIC_SIGNALS, Metric, metrics
 from harness.definition.scenario import Scenario
 from harness.engine.results import NonFiniteError, Result, finite_metrics_of
-from semiactive.parameters import PlantParams
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / catalogue.DOCS_FILE

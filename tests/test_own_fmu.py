@@ -15,6 +15,8 @@ import pytest
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
+from semiactive.parameters import PlantParams
+
 from harness import runner
 from harness.__main__ import main
 from harness.definition.config import ConfigError
@@ -23,7 +25,6 @@ from harness.definition.scenario import Scenario
 from harness.definition.systems import load_system
 from harness.engine.fmu import Slave
 from harness.engine.master import UnconnectableError, simulate
-from semiactive.parameters import PlantParams
 
 SKYHOOK = '''
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -243,8 +244,8 @@ def test_the_paper_scenarios_keep_their_start_values(fmu_dir):
     from harness.paths import SYSTEMS_DIR
 
     by_name = runner.start_values(Scenario.from_data({"design": "hinf_susp"}, "s"), fmu_dir)
-    by_path = runner.start_values(Scenario.from_data({"design": "hinf_susp", "system": str(SYSTEMS_DIR / "closed_loop.toml")},
-                                                     "s"), fmu_dir)
+    by_path = runner.start_values(
+        Scenario.from_data({"design": "hinf_susp", "system": str(SYSTEMS_DIR / "closed_loop.toml")}, "s"), fmu_dir)
     assert by_name == by_path and set(by_name) == {"road", "plant", "controller"}
     assert by_name["controller"]["design"] == "hinf_susp"
 

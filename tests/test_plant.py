@@ -4,12 +4,41 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from semiactive.parameters import DamperParams, PlantParams
-from semiactive.plant import (C_CMD_HELD, C_STATE, DELTA_HELD, N_HELD, N_PLANT_STATES, N_WORK, PLANT_OUTPUT_INDEX,
-                              PLANT_OUTPUT_NAMES, PLANT_STATE, R_V_S, W_DF_D, W_F_D, W_HELD, W_PREDICTOR, W_Z_R,
-                              VEHICLE_STATE, Y_C, Y_F_D, Y_VEHICLE, Z_R_HELD, DiscretePlant, damper_rate, plant_rhs)
+from semiactive.plant import (
+    C_CMD_HELD,
+    C_STATE,
+    DELTA_HELD,
+    N_HELD,
+    N_PLANT_STATES,
+    N_WORK,
+    PLANT_OUTPUT_INDEX,
+    PLANT_OUTPUT_NAMES,
+    PLANT_STATE,
+    R_V_S,
+    VEHICLE_STATE,
+    W_DF_D,
+    W_F_D,
+    W_HELD,
+    W_PREDICTOR,
+    W_Z_R,
+    Y_C,
+    Y_F_D,
+    Y_VEHICLE,
+    Z_R_HELD,
+    DiscretePlant,
+    damper_rate,
+    plant_rhs,
+)
 from semiactive.road import RoadInput, RoadProfile
-from semiactive.vehicle import (INPUT_NAMES, OUTPUT_NAMES, State, V_S_OUT, static_wheel_loads, vehicle_equations,
-                                vehicle_model)
+from semiactive.vehicle import (
+    INPUT_NAMES,
+    OUTPUT_NAMES,
+    V_S_OUT,
+    State,
+    static_wheel_loads,
+    vehicle_equations,
+    vehicle_model,
+)
 
 DT = 1e-3   # s, the co-simulation exchange step
 
@@ -290,7 +319,8 @@ def test_a_high_bump_lifts_the_wheels_and_their_tires_never_pull():
     p = PlantParams()
     n = 1500
     z_r, c_cmd = bump_road(p, n), np.tile(p.damper.passive, (n, 1))
-    linear, liftoff = run(DiscretePlant(p, DT), z_r, c_cmd), run(DiscretePlant(p.with_values(tire_liftoff=True), DT), z_r, c_cmd)
+    linear = run(DiscretePlant(p, DT), z_r, c_cmd)
+    liftoff = run(DiscretePlant(p.with_values(tire_liftoff=True), DT), z_r, c_cmd)
     F_static = static_wheel_loads(p)
     # The linear tire pulls the thrown-up wheel back with over -2 F_static (measured -21.5 kN).
     assert tire_loads_from_the_wheels(p, linear).min() < -2 * F_static.max()
@@ -309,7 +339,8 @@ def test_a_lifted_tire_has_no_side_force():
     n = 1500
     z_r, c_cmd = bump_road(p, n, left_only=True), np.tile(p.damper.passive, (n, 1))
     F_y = [PLANT_OUTPUT_INDEX[f"F_y{i}"] for i in (1, 2, 3, 4)]
-    linear, liftoff = run(DiscretePlant(p, DT), z_r, c_cmd), run(DiscretePlant(p.with_values(tire_liftoff=True), DT), z_r, c_cmd)
+    linear = run(DiscretePlant(p, DT), z_r, c_cmd)
+    liftoff = run(DiscretePlant(p.with_values(tire_liftoff=True), DT), z_r, c_cmd)
     airborne = geometric_loads(p, liftoff) <= 0
     assert airborne[:, 0].any() and not airborne[:, 1].any()             # the left wheels only
     assert np.all(liftoff[:, F_y][airborne] == 0.0)

@@ -11,13 +11,13 @@ from pathlib import Path
 import pytest
 from fmpy.util import read_csv
 
-from harness import compare as cmp
+from harness import design_report as cmp
 from harness import runner
 from harness.__main__ import main
 from harness.definition.config import ConfigError, toml_text
+from harness.definition.metrics import METRIC_SIGNALS
 from harness.definition.scenario import DEFAULT_RECORD, Scenario
 from harness.definition.systems import load_system
-from harness.definition.metrics import METRIC_SIGNALS
 from harness.studies.cli import run as study_run
 from harness.studies.damping import Damping
 from harness.studies.kw2 import Kw2

@@ -1,12 +1,12 @@
-"""Balanced truncation of the H-infinity controllers (semiactive.reduction) and the shipped
+"""Balanced truncation of the H-infinity controllers (semiactive.balanced_truncation) and the shipped
 reduced designs: order, stability, balanced-truncation theory, closed-loop comfort."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from semiactive import equivalence, reduction, synthesis
-from semiactive.closed_loop import simulate
+from semiactive import balanced_truncation, equivalence, synthesis
+from semiactive.closed_loop import simulate_monolithic
 from semiactive.controller import V_EPS, DiscreteController, HinfRuntime
 from semiactive.domain import FADE_IN, MATRIX_DESIGNS, STEP
 from semiactive.iso2631 import weighted_rms
@@ -15,7 +15,7 @@ from semiactive.plant import DiscretePlant
 from semiactive.road import RoadInput, RoadProfile
 
 DESIGNS_DIR = Path(__file__).resolve().parents[1] / "fmu_src" / "designs"
-REDUCED = tuple(reduction.REDUCED)
+REDUCED = tuple(balanced_truncation.REDUCED)
 #: Hz, frequencies of the transfer-function checks: 0.01 Hz (below every controller pole,
 #: 0.05 Hz the slowest) to 500 Hz (Nyquist at 1 ms), log-spaced.
 F_HZ = np.geomspace(0.01, 500.0, 400)
@@ -67,10 +67,10 @@ def test_truncation_keeps_the_leading_hankel_singular_values(design, order):
     # values of the full one (Moore 1981). Relative 1e-9: the gramians of the r-state model
     # are solved anew (seen: 4e-13).
     full = _shipped(design)
-    hsv = reduction.hankel_singular_values(full)
-    reduced = reduction.reduce(full, order)
+    hsv = balanced_truncation.hankel_singular_values(full)
+    reduced = balanced_truncation.reduce(full, order)
     assert reduced.order == order and reduced.dt == STEP and reduced.discretisation == "tustin"
-    np.testing.assert_allclose(reduction.hankel_singular_values(reduced), hsv[:order], rtol=1e-9)
+    np.testing.assert_allclose(balanced_truncation.hankel_singular_values(reduced), hsv[:order], rtol=1e-9)
 
 
 @pytest.mark.parametrize("design", tuple(synthesis.DESIGNS))
@@ -81,8 +81,8 @@ def test_truncation_error_is_within_twice_the_discarded_tail(design, order):
     # the same bound holds for the discrete designs. On a grid the maximum can only be
     # smaller than the supremum; 1e-9 relative for rounding.
     full = _shipped(design)
-    reduced = reduction.reduce(full, order)
-    bound = 2.0 * reduction.hankel_singular_values(full)[order:].sum()
+    reduced = balanced_truncation.reduce(full, order)
+    bound = 2.0 * balanced_truncation.hankel_singular_values(full)[order:].sum()
     for response in (_continuous, _discrete):
         err = _sigma_max(response(full) - response(reduced)).max()
         assert err <= bound * (1 + 1e-9), response.__name__
@@ -94,7 +94,7 @@ def test_truncation_error_is_within_twice_the_discarded_tail(design, order):
 def test_discrete_matrices_are_the_tustin_map_of_the_continuous_ones(design):
     # Tustin: H_d(e^{jw dt}) = H_c(2/dt tan(w dt / 2) j); 1e-8 relative of the peak gain
     # (two solves of 20-state systems).
-    reduced = reduction.reduce(_shipped(design), 20)
+    reduced = balanced_truncation.reduce(_shipped(design), 20)
     w = 2 * np.pi * F_HZ[F_HZ < 400.0]
     Hd = _response(reduced.A, reduced.B, reduced.C, reduced.D, np.exp(1j * w * STEP))
     Hc = _response(reduced.A_c, reduced.B_c, reduced.C_c, reduced.D_c, 2j / STEP * np.tan(w * STEP / 2))
@@ -104,42 +104,42 @@ def test_discrete_matrices_are_the_tustin_map_of_the_continuous_ones(design):
 def test_unstable_modes_are_kept_exactly():
     # AB09MD splits off the modes with Re s >= 0 and reduces the stable part only.
     toy = _toy([3.0, -1.0, -2.0, -5.0, -20.0, -50.0, -100.0, -300.0])
-    reduced = reduction.reduce(toy, 4)
+    reduced = balanced_truncation.reduce(toy, 4)
     s = np.linalg.eigvals(reduced.A_c)
     assert reduced.order == 4 and (s.real >= 0).sum() == 1
     assert np.min(np.abs(s - 3.0)) < 1e-9 * 3.0        # rounding of the Schur split
-    assert reduction.check(reduced, toy)["unstable"] == 1
-    with pytest.raises(reduction.ReductionError, match="unstable"):   # fewer states than unstable modes
-        reduction.reduce(_toy([3.0, 2.0, -1.0, -2.0]), 1)
-    with pytest.raises(reduction.ReductionError, match="1 unstable poles, the full design has 0"):
-        reduction.check(reduced, _toy([-3.0, -1.0, -2.0, -5.0]))
+    assert balanced_truncation.check(reduced, toy)["unstable"] == 1
+    with pytest.raises(balanced_truncation.ReductionError, match="unstable"):   # fewer states than unstable modes
+        balanced_truncation.reduce(_toy([3.0, 2.0, -1.0, -2.0]), 1)
+    with pytest.raises(balanced_truncation.ReductionError, match="1 unstable poles, the full design has 0"):
+        balanced_truncation.check(reduced, _toy([-3.0, -1.0, -2.0, -5.0]))
 
 
 @pytest.mark.parametrize("order, match", ((0, "not allowed"), (82, "not allowed"), (75, "minimal order")))
 def test_orders_out_of_range_are_refused(order, match):
-    with pytest.raises(reduction.ReductionError, match=match):
-        reduction.reduce(_shipped("hinf_susp"), order)
+    with pytest.raises(balanced_truncation.ReductionError, match=match):
+        balanced_truncation.reduce(_shipped("hinf_susp"), order)
 
 
 def test_a_reduced_design_needs_its_own_full_design():
-    with pytest.raises(reduction.ReductionError, match="reduces hinf_susp, not hinf_nosusp"):
-        reduction.reduced_design("hinf_susp_reduced", _shipped("hinf_nosusp"))
-    with pytest.raises(reduction.ReductionError, match="not a reduced design"):
-        reduction.reduced_design("hinf_susp", _shipped("hinf_susp"))
+    with pytest.raises(balanced_truncation.ReductionError, match="reduces hinf_susp, not hinf_nosusp"):
+        balanced_truncation.reduced_design("hinf_susp_reduced", _shipped("hinf_nosusp"))
+    with pytest.raises(balanced_truncation.ReductionError, match="not a reduced design"):
+        balanced_truncation.reduced_design("hinf_susp", _shipped("hinf_susp"))
 
 
 # --- the shipped reduced designs --------------------------------------------------------
 
 @pytest.mark.parametrize("name", REDUCED)
 def test_shipped_reduced_designs_are_matrix_designs_of_their_order(name):
-    spec = reduction.REDUCED[name]
+    spec = balanced_truncation.REDUCED[name]
     c = _shipped(name)
     assert name in MATRIX_DESIGNS and spec.full in MATRIX_DESIGNS
     assert c.design == name and c.order == spec.order < _shipped(spec.full).order
     assert c.dt == STEP and c.discretisation == "tustin"
     # The reduction of the shipped full design: the same design in any state basis (another
     # BLAS rounds the balancing differently and may flip the signs of balanced states).
-    fresh = reduction.reduced_design(name, _shipped(spec.full))
+    fresh = balanced_truncation.reduced_design(name, _shipped(spec.full))
     assert equivalence.same_design(c, fresh), equivalence.differences(c, fresh)
 
 
@@ -161,7 +161,7 @@ def _comfort(c: DiscreteController, phase: str, seed: int, duration: float = 20.
     p = PlantParams()
     road = RoadInput(RoadProfile.iso8608("C", seed), p.V, p.vehicle.wheelbase, phase, FADE_IN)
     runtime = HinfRuntime(c, p.damper.passive, p.damper.c_min, p.damper.c_max, V_EPS)
-    out = simulate(DiscretePlant(p, STEP), road, runtime, int(round(duration / STEP)))
+    out = simulate_monolithic(DiscretePlant(p, STEP), road, runtime, int(round(duration / STEP)))
     if phase == "coordinate":
         return weighted_rms(out["a_z"], STEP, "Wk", 1.0)
     return weighted_rms(out["a_y"], STEP, "Wd", 1.0)
@@ -173,7 +173,7 @@ def _comfort(c: DiscreteController, phase: str, seed: int, duration: float = 20.
 def test_shipped_reduced_designs_keep_the_comfort_within_one_percent(name, phase):
     # The study `reduction` chose the order by 20 seeds per phase; here seeds 1..5: the
     # mean ratio reduced / full of the phase's metric (Wk a_z, Wd a_y) within 1 %.
-    full, reduced = _shipped(reduction.REDUCED[name].full), _shipped(name)
+    full, reduced = _shipped(balanced_truncation.REDUCED[name].full), _shipped(name)
     ratios = [_comfort(reduced, phase, seed) / _comfort(full, phase, seed) for seed in range(1, 6)]
     assert abs(np.mean(ratios) - 1) <= 0.01, ratios
 

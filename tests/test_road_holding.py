@@ -5,18 +5,25 @@ import json
 import numpy as np
 import pytest
 
-from harness import runner
-from harness.definition.scenario import Scenario
-from harness.definition.metrics import (METRIC_SIGNALS, T_SKIP, measured_lateral_acceleration, metrics,
-                                       road_and_wheel_heights, road_holding)
-from harness.engine.results import Result
-from semiactive.closed_loop import simulate
+from semiactive.closed_loop import simulate_monolithic
 from semiactive.controller import PassiveController
 from semiactive.iso2631 import weighted_rms
 from semiactive.parameters import PlantParams
 from semiactive.plant import DiscretePlant
 from semiactive.road import RoadInput, RoadProfile
 from semiactive.vehicle import corner_geometry, static_wheel_loads
+
+from harness import runner
+from harness.definition.metrics import (
+    METRIC_SIGNALS,
+    T_SKIP,
+    measured_lateral_acceleration,
+    metrics,
+    road_and_wheel_heights,
+    road_holding,
+)
+from harness.definition.scenario import Scenario
+from harness.engine.results import Result
 
 DT = 1e-3
 
@@ -34,7 +41,7 @@ def closed_loop_result(p: PlantParams, profile: RoadProfile, duration: float, ph
     """A passive run of the monolithic loop with the metrics' signals and the plant's own
     tire deflections z_t1..4 (which the plant FMU does not output)."""
     road = RoadInput(profile, p.V, p.vehicle.wheelbase, phase)
-    out = simulate(DiscretePlant(p, DT), road, PassiveController(p.damper.passive), round(duration / DT))
+    out = simulate_monolithic(DiscretePlant(p, DT), road, PassiveController(p.damper.passive), round(duration / DT))
     z_r = road.heights_array(out["time"])
     columns = {f"plant.z_r{i}": z_r[:, i - 1] for i in (1, 2, 3, 4)}
     columns.update({f"plant.{n}": out[n] for n in ("a_z", "a_y", "phi", *(f"{s}{i}" for s in ("z_b", "z_s", "z_t")

@@ -12,8 +12,7 @@ from harness import studies
 from harness.studies import Robustness, dask_client, run_study
 from harness.studies.robustness import MAIN
 from harness.studies.store import OK, RunStore
-from harness.studies.verdicts import (NOT_CHECKABLE, NOT_REPRODUCED, PARTLY, REPRODUCED, cell, combine, grade,
-                                      mean_ci)
+from harness.studies.verdicts import NOT_CHECKABLE, NOT_REPRODUCED, PARTLY, REPRODUCED, cell, combine, grade, mean_ci
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +43,8 @@ def test_a_claim_holds_in_a_cell_only_when_its_interval_excludes_no_effect():
     assert not partly["cells"]["33.3 m/s"]["contradicted"]
     against = grade({"x": opposite}, "below", 0.0)
     assert against["verdict"] == NOT_REPRODUCED and against["cells"]["x"]["contradicted"]
-    assert against["cells"]["x"]["fraction"] == 0.0 and grade({"x": clear}, "below", 0.0)["cells"]["x"]["fraction"] == 1.0
+    assert against["cells"]["x"]["fraction"] == 0.0
+    assert grade({"x": clear}, "below", 0.0)["cells"]["x"]["fraction"] == 1.0
     assert grade({"x": opposite}, "above", 0.0)["verdict"] == REPRODUCED
     # Most realisations on the claimed side is not enough: the mean's interval decides.
     mostly = np.array([-1.0] * 14 + [3.0] * 6)

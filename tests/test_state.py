@@ -24,11 +24,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness.engine.fmu import Slave
 from semiactive.controller import DiscreteController, HinfRuntime
 from semiactive.fmi import MAX_STATE_BYTES, STATE_FORMAT, STATE_VERSION
 from semiactive.parameters import PlantParams
 from semiactive.plant import DiscretePlant
+
+from harness.engine.fmu import Slave
 
 ROOT = Path(__file__).resolve().parents[1]
 H = 1e-3

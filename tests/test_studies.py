@@ -16,14 +16,28 @@ import numpy as np
 import pytest
 from distributed import Client
 
-from harness import studies
-from harness.studies import runs
-from harness.engine.results import NonFiniteError, Result
-from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore
-from harness.studies import (Comparison, Damping, FrequencyResponse, Kw2, add_arguments, antiphase_response,
-                             cosim_spec, dask_client, execute, main, run_one, run_study, scenario_data)
 from semiactive.domain import DESIGNS
 from semiactive.parameters import PlantParams
+
+from harness import studies
+from harness.engine.results import NonFiniteError, Result
+from harness.studies import (
+    Comparison,
+    Damping,
+    FrequencyResponse,
+    Kw2,
+    add_arguments,
+    antiphase_response,
+    cosim_spec,
+    dask_client,
+    execute,
+    main,
+    run_one,
+    run_study,
+    runs,
+    study_scenario,
+)
+from harness.studies.store import FAILED, OK, UNSTORABLE, RunStore
 
 pytestmark = pytest.mark.slow      # studies on Dask clusters and in child processes (docs/testing.md)
 
@@ -108,9 +122,9 @@ def test_comparison_quick_calls_the_harness_compare(tmp_path, fmu_dir, client):
 
 
 def test_a_failing_run_is_recorded_and_the_others_finish(tmp_path, fmu_dir, client):
-    good = [cosim_spec(scenario_data("antiphase", 2.0, seed=seed)) for seed in (1, 2)]
-    bad_speed = cosim_spec({**scenario_data("antiphase", 2.0), "speed": -1.0})   # refused by the scenario
-    bad_spring = cosim_spec(scenario_data("antiphase", 2.0, K_f=-1.0))           # refused by the plant FMU
+    good = [cosim_spec(study_scenario("antiphase", 2.0, seed=seed)) for seed in (1, 2)]
+    bad_speed = cosim_spec({**study_scenario("antiphase", 2.0), "speed": -1.0})   # refused by the scenario
+    bad_spring = cosim_spec(study_scenario("antiphase", 2.0, K_f=-1.0))           # refused by the plant FMU
     done = execute([good[0], bad_speed, bad_spring, good[1]], tmp_path, client, fmu_dir, progress=False)
     assert [done.get(s)["status"] for s in good] == [OK, OK]
     speed, spring = done.get(bad_speed), done.get(bad_spring)
@@ -132,7 +146,7 @@ def test_a_run_whose_result_json_cannot_hold_is_stored_as_failed(tmp_path, clien
     def task(spec, fmu_dir, out_dir, upstream=None):
         return {"az_rms": math.nan if spec["scenario"]["road"]["seed"] == 2 else 0.5}
     monkeypatch.setitem(studies.TASKS, "cosim", task)
-    specs = [cosim_spec(scenario_data("antiphase", 2.0, seed=seed)) for seed in (1, 2, 3)]
+    specs = [cosim_spec(study_scenario("antiphase", 2.0, seed=seed)) for seed in (1, 2, 3)]
     done = execute(specs, tmp_path, client, "unused", progress=False)
     assert [done.get(s)["status"] for s in specs] == [OK, FAILED, OK]
     error = done.get(specs[1])["error"]
@@ -147,7 +161,7 @@ def test_a_run_with_non_finite_signals_fails_naming_them(monkeypatch):
         return Result(np.arange(2001) * 1e-3, ("plant.a_z", "plant.a_y", "plant.a_phi", "plant.phi"), values)
     monkeypatch.setattr(runs.runner, "run", nan_run)        # where run_one calls it
     with pytest.raises(NonFiniteError, match=r"plant\.a_y = nan from t = 0\.7 s"):
-        run_one(scenario_data("antiphase", 2.0), "unused")
+        run_one(study_scenario("antiphase", 2.0), "unused")
 
 
 def test_a_study_with_failed_runs_writes_null_for_their_values(tmp_path, client, monkeypatch):
@@ -236,8 +250,8 @@ def test_a_cosimulation_task_imports_neither_control_nor_slycot(tmp_path, fmu_di
     (the package imported, `attempt` of `cosim_run`), in a fresh interpreter."""
     probe = textwrap.dedent("""
         import json, sys
-        from harness.studies import attempt, cosim_run, cosim_spec, scenario_data
-        record = attempt(cosim_run, cosim_spec(scenario_data("antiphase", 2.0)), sys.argv[1], sys.argv[2], None)
+        from harness.studies import attempt, cosim_run, cosim_spec, study_scenario
+        record = attempt(cosim_run, cosim_spec(study_scenario("antiphase", 2.0)), sys.argv[1], sys.argv[2], None)
         print(json.dumps({"status": record["status"], "error": record.get("error"),
                           "heavy": sorted(m for m in sys.modules if m.split(".")[0] in ("control", "slycot")),
                           "synthesis": "semiactive.synthesis" in sys.modules}))

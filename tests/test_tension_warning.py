@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from harness import compare as cmp
+from harness import design_report as cmp
 from harness.definition.metrics import TENSION_WARNING_FRACTION, tension_warning, tires_in_tension
 from harness.paths import SCENARIOS_DIR
 
@@ -79,7 +79,7 @@ def road_and_plant(fmu_dir, tmp_path):
 
 def test_compare_warns_on_the_console_and_in_metrics_md(road_and_plant, tmp_path, caplog):
     overrides = {"road.class": "E", "speed": 25.0}
-    with caplog.at_level(logging.WARNING, logger="harness.compare"):
+    with caplog.at_level(logging.WARNING, logger="harness.design_report"):
         table = cmp.compare(tmp_path / "out", road_and_plant, duration=3.0, overrides=overrides)
     md = (tmp_path / "out" / "metrics.md").read_text()
     logged = [r.getMessage() for r in caplog.records if "plant.tire_liftoff" in r.getMessage()]
@@ -99,7 +99,7 @@ def test_compare_warns_on_the_console_and_in_metrics_md(road_and_plant, tmp_path
 
 @pytest.mark.slow       # compare: every design on both roads, 20 s each
 def test_the_paper_s_comparison_does_not_warn(fmu_dir, tmp_path, caplog):
-    with caplog.at_level(logging.WARNING, logger="harness.compare"):
+    with caplog.at_level(logging.WARNING, logger="harness.design_report"):
         table = cmp.compare(tmp_path, fmu_dir)             # what make demo runs
     most = max(m[f"tire_tension_fraction_{w}"] for by_design in table.values() for m in by_design.values()
                for w in (1, 2, 3, 4))

@@ -3,8 +3,16 @@ import numpy as np
 import pytest
 
 from semiactive.parameters import PlantParams, SuspensionParams
-from semiactive.vehicle import (INPUT_NAMES, N_STATES, OUTPUT_INDEX, State, passive_model,
-                                stability_factor, vehicle_equations, vehicle_model)
+from semiactive.vehicle import (
+    INPUT_NAMES,
+    N_STATES,
+    OUTPUT_INDEX,
+    State,
+    passive_model,
+    stability_factor,
+    vehicle_equations,
+    vehicle_model,
+)
 
 SPEEDS = (16.7, 33.3)   # m/s: the paper's 60 km/h (Sec. 4) and 120 km/h (Fig. 3)
 

@@ -104,8 +104,8 @@ def controller(values, designs_dir):
     design name into a controller.
 
     ``passive`` is constant damping (`PassiveController`); a law of
-    `semiactive.domain.LAW_DESIGNS` is code (`semiactive.baselines.law_runtime`, with its
-    tuning parameters `semiactive.baselines.PARAMETERS`), stepped at the exchange step
+    `semiactive.domain.LAW_DESIGNS` is code (`semiactive.simple_laws.law_runtime`, with its
+    tuning parameters `semiactive.simple_laws.PARAMETERS`), stepped at the exchange step
     `STEP`; a matrix design is ``designs_dir/NAME.npz`` run by `hinf_runtime`.
 
     Returns
@@ -114,7 +114,7 @@ def controller(values, designs_dir):
         The controller at rest and no problem, or None and the problems
         (`controller_problems`).
     """
-    from . import baselines
+    from . import simple_laws
     from .controller import DiscreteController, PassiveController
 
     problems = controller_problems(values, matrix_designs(designs_dir))
@@ -124,6 +124,6 @@ def controller(values, designs_dir):
     if design == "passive":
         return PassiveController(passive_damping(values)), []
     if design in LAW_DESIGNS:
-        return baselines.law_runtime(design, passive_damping(values), values["c_min"], values["c_max"], STEP,
-                                     **{name: values[name] for name in baselines.PARAMETERS}), []
+        return simple_laws.law_runtime(design, passive_damping(values), values["c_min"], values["c_max"], STEP,
+                                       **{name: values[name] for name in simple_laws.PARAMETERS}), []
     return hinf_runtime(DiscreteController.load(Path(designs_dir) / f"{design}.npz"), values), []

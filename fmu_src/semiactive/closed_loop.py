@@ -23,7 +23,7 @@ A_Z = [PLANT_OUTPUT_INDEX[f"a_z{i}"] for i in (1, 2, 3, 4)]
 V_S = [PLANT_OUTPUT_INDEX[f"v_s{i}"] for i in (1, 2, 3, 4)]
 
 
-def simulate(plant: DiscretePlant, road, controller, n_steps: int, scheme: str = "gauss-seidel"):
+def simulate_monolithic(plant: DiscretePlant, road, controller, n_steps: int, scheme: str = "gauss-seidel"):
     """Run the loop for ``n_steps`` steps of ``plant.dt`` from the plant's current state.
 
     Parameters

@@ -1,10 +1,10 @@
 """The catalogue of the controller designs: one entry per design, the one place a design is named.
 
 Each entry says what the design is (`Design.kind`), how it is built (the synthesis variant
-of a matrix design, the `semiactive.baselines` factory of a law), its tuning parameters,
+of a matrix design, the `semiactive.simple_laws` factory of a law), its tuning parameters,
 and how the harness shows it (label, line style). `semiactive.domain`'s ``DESIGNS``,
 ``MATRIX_DESIGNS`` and ``LAW_DESIGNS`` are read from it. Adding a law is one entry here
-plus its code in `semiactive.baselines` (its factory and its ``PARAMETERS`` entries).
+plus its code in `semiactive.simple_laws` (its factory and its ``PARAMETERS`` entries).
 
 Standard library only: the module ships inside the controller FMU, whose ``semiactive``
 package must not need the harness or matplotlib. A line style is therefore a plain dict
@@ -39,12 +39,12 @@ class Design:
         side forces (paper Table 2, `semiactive.synthesis.DESIGNS`) or without; else None.
     reduced_from : str or None
         A reduced matrix design: the full design it is the balanced truncation of
-        (`semiactive.reduction.REDUCED`); else None.
+        (`semiactive.balanced_truncation.REDUCED`); else None.
     law : str or None
-        A law: the `semiactive.baselines` function that builds its runtime from the damper
+        A law: the `semiactive.simple_laws` function that builds its runtime from the damper
         range, the step and its ``parameters``; else None.
     parameters : tuple of str
-        Its tuning parameters, keys of `semiactive.baselines.PARAMETERS` (controller FMU
+        Its tuning parameters, keys of `semiactive.simple_laws.PARAMETERS` (controller FMU
         parameters of the same name).
     """
 

@@ -9,10 +9,10 @@ from . import designs
 WHEELS = ("front-left", "front-right", "rear-left", "rear-right")
 #: The designs HinfController runs from matrices shipped with it (fmu_src/designs/*.npz):
 #: the paper's two H-infinity designs, with and without the suspension model, and their
-#: balanced truncations (`semiactive.reduction`); read from the catalogue `semiactive.designs`.
+#: balanced truncations (`semiactive.balanced_truncation`); read from the catalogue `semiactive.designs`.
 MATRIX_DESIGNS = designs.names("matrix")
 #: The designs that are a control law in the FMU's code, no matrices: semi-active
-#: skyhook and mixed skyhook-ADD (`semiactive.baselines`).
+#: skyhook and mixed skyhook-ADD (`semiactive.simple_laws`).
 LAW_DESIGNS = designs.names("law")
 #: The folder of the controller FMU's resources that holds the matrix designs
 #: (``resources/controllers/NAME.npz``).

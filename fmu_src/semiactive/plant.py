@@ -20,8 +20,22 @@ from scipy.linalg import expm
 
 from .domain import WHEELS
 from .parameters import PlantParams
-from .vehicle import (DELTA_IN, F_IN, F_Y, INPUT_NAMES, N_STATES, OUTPUT_INFO, OUTPUT_NAMES, V_S_OUT, Z_R_IN,
-                      Z_U, LinearModel, contact_road, static_wheel_loads, vehicle_model)
+from .vehicle import (
+    DELTA_IN,
+    F_IN,
+    F_Y,
+    INPUT_NAMES,
+    N_STATES,
+    OUTPUT_INFO,
+    OUTPUT_NAMES,
+    V_S_OUT,
+    Z_R_IN,
+    Z_U,
+    LinearModel,
+    contact_road,
+    static_wheel_loads,
+    vehicle_model,
+)
 
 N_WHEELS = len(WHEELS)
 #: The plant's state: the 20 vehicle states (`vehicle.State`), then the damper lag states.

@@ -36,9 +36,9 @@ from scipy.signal import cont2discrete
 from slycot import sb10ad
 from slycot.exceptions import SlycotError
 
-from .domain import DEFAULT_SPEED, STEP
 from . import closed_loop, controller, domain, iso2631, parameters, plant, road, vehicle
 from .controller import DiscreteController
+from .domain import DEFAULT_SPEED, STEP
 from .parameters import PlantParams
 from .plant import damper_rate
 from .road import N0, class_psd_level
@@ -463,7 +463,7 @@ def closed_loop_poles(controller: DiscreteController, p: PlantParams,
     continuous : bool
         False: the discrete loop, plant ZOH-discretised at ``controller.dt`` with the
         command held over the step and the measurement sampled at its end, the coupling
-        of ``closed_loop.simulate``; z-plane eigenvalues. True: the continuous
+        of ``closed_loop.simulate_monolithic``; z-plane eigenvalues. True: the continuous
         controller with the continuous plant; s-plane eigenvalues.
 
     Returns

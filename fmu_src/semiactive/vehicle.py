@@ -83,11 +83,14 @@ OUTPUT_INDEX = {name: i for i, name in enumerate(OUTPUT_NAMES)}
 #: Unit and description of each output.
 OUTPUT_INFO = {
     **{f"a_z{i}": ("m/s2", f"body vertical acceleration above the {w} wheel") for i, w in enumerate(WHEEL_NAMES, 1)},
-    **{f"v_b{i}": ("m/s", f"body vertical velocity above the {w} wheel, > 0 up; v_b - dz_u = v_s") for i, w in enumerate(WHEEL_NAMES, 1)},
-    **{f"z_b{i}": ("m", f"body vertical displacement above the {w} wheel, > 0 up; z_b - z_u = z_s") for i, w in enumerate(WHEEL_NAMES, 1)},
+    **{f"v_b{i}": ("m/s", f"body vertical velocity above the {w} wheel, > 0 up; v_b - dz_u = v_s")
+       for i, w in enumerate(WHEEL_NAMES, 1)},
+    **{f"z_b{i}": ("m", f"body vertical displacement above the {w} wheel, > 0 up; z_b - z_u = z_s")
+       for i, w in enumerate(WHEEL_NAMES, 1)},
     **{f"v_s{i}": ("m/s", f"{w} suspension stroke velocity, > 0 extending") for i, w in enumerate(WHEEL_NAMES, 1)},
     **{f"z_s{i}": ("m", f"{w} suspension stroke (Eq. 2), > 0 extended") for i, w in enumerate(WHEEL_NAMES, 1)},
-    **{f"z_t{i}": ("m", f"{w} tire deflection z_r - z_u (Eq. 2), > 0 compressed") for i, w in enumerate(WHEEL_NAMES, 1)},
+    **{f"z_t{i}": ("m", f"{w} tire deflection z_r - z_u (Eq. 2), > 0 compressed")
+       for i, w in enumerate(WHEEL_NAMES, 1)},
     "a_z": ("m/s2", "body vertical acceleration at the CoG"),
     "a_y": ("m/s2", "body lateral acceleration at the CoG, Eq. 8 (y to the left)"),
     "a_phi": ("rad/s2", "body roll acceleration"),

@@ -28,8 +28,8 @@ def controller_designs(dest: Path, cache: Path, synthesize: bool = False, design
     folder.mkdir()
     for design in MATRIX_DESIGNS:
         if synthesize:
-            from semiactive import reduction   # build time only: needs control and slycot
-            reduction.matrix_design(design, cache).save(folder / f"{design}.npz")
+            from semiactive import balanced_truncation  # build time only: needs control and slycot
+            balanced_truncation.matrix_design(design, cache).save(folder / f"{design}.npz")
         else:
             shutil.copyfile(designs / f"{design}.npz", folder / f"{design}.npz")
         log.info("design %s ready", design)
@@ -38,24 +38,24 @@ def controller_designs(dest: Path, cache: Path, synthesize: bool = False, design
 
 def update_designs(cache: Path = DEFAULT_CACHE, designs: Path | None = None) -> dict[str, str]:
     """Synthesise the H-infinity designs with this code, reduce those of
-    `semiactive.reduction.REDUCED` (at their shipped orders), and ship them: ``designs``
+    `semiactive.balanced_truncation.REDUCED` (at their shipped orders), and ship them: ``designs``
     (default `DESIGNS_DIR`)/*.npz (a file that holds the same design,
     `semiactive.equivalence.same_design`, is kept as it is) and ``designs.json`` (each
-    design's `semiactive.reduction.matrix_design_key`: the synthesis key of a full design;
+    design's `semiactive.balanced_truncation.matrix_design_key`: the synthesis key of a full design;
     for a reduced one its full design's key, the reduction code and the order); returns
     the keys. Needs the [synthesis] extra."""
-    from semiactive import equivalence, reduction
+    from semiactive import balanced_truncation, equivalence
     from semiactive.controller import DiscreteController
     from semiactive.domain import MATRIX_DESIGNS
 
     designs = DESIGNS_DIR if designs is None else Path(designs)
     keys = {}
     for design in MATRIX_DESIGNS:
-        fresh, path = reduction.matrix_design(design, cache), designs / f"{design}.npz"
+        fresh, path = balanced_truncation.matrix_design(design, cache), designs / f"{design}.npz"
         # No churn in git: the shipped file stays if it is the same design in another state
         # basis (another BLAS or processor flips states' signs; semiactive.equivalence).
         if not (path.is_file() and equivalence.same_design(DiscreteController.load(path), fresh)):
             fresh.save(path)
-        keys[design] = reduction.matrix_design_key(design)
+        keys[design] = balanced_truncation.matrix_design_key(design)
     (designs / "designs.json").write_text(json.dumps(keys, indent=1, sort_keys=True) + "\n")
     return keys

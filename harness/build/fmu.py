@@ -208,7 +208,7 @@ def build_fmu(script, dest, project_files=(), options=None) -> Path:
         files = [*_stage_modules(script, tmp / "files"), *map(Path, project_files)]
         staged = tmp / dest.name
         if _builder_here(script):
-            from pythonfmu import FmuBuilder      # here: install_loader must not need pythonfmu
+            from pythonfmu import FmuBuilder  # here: install_loader must not need pythonfmu
 
             FmuBuilder.build_FMU(script, dest=staged, project_files=files, **(options or {}))
         else:
@@ -248,7 +248,7 @@ def build(out: Path, names=tuple(FMUS), cache: Path = DEFAULT_CACHE, synthesize:
 def _write_structures(out: Path) -> None:
     """The paper scenarios' closed loops as SSP archives and the main one as
     ``OspSystemStructure.xml`` next to the FMUs (harness/structure/)."""
-    from harness import structure      # here: building one FMU needs none of the harness
+    from harness import structure  # here: building one FMU needs none of the harness
 
     for path in structure.write_structures(out):
         log.info("wrote %s", path)

@@ -7,8 +7,8 @@ derives from the plant's parameters instead, so that the components cannot disag
 
 - forwards by `start_values`, which `Scenario.parameters` gives the FMUs (and the
   structure files hold);
-- backwards by `scenario_data`, with which the structure readers turn a file's start
-  values into scenario keys (harness/structure/, `Structure.scenario_data`), which the
+- backwards by `keys_from_start_values`, with which the structure readers turn a file's start
+  values into scenario keys (harness/structure/, `Structure.as_scenario_data`), which the
   scenario checks by reading the table forwards again (`harness.definition.scenario`,
   `StructureFile`), and by `settable`, what a scenario can give a component, for its
   error messages.
@@ -19,14 +19,14 @@ from dataclasses import dataclass
 from operator import attrgetter
 from typing import Callable
 
-from semiactive.baselines import PARAMETERS
 from semiactive.parameters import FLAT_FIELDS, PlantParams
+from semiactive.simple_laws import PARAMETERS
 
 #: Plant parameters a scenario may set: all of the plant's but V, which is ``speed``.
 PLANT_KEYS = tuple(name for name in FLAT_FIELDS if name != "V")
 #: Controller parameters a scenario may set; its damping range and passive damping are
 #: the plant's (``plant.C_f``, ...), so that both always agree. The simple laws' tuning
-#: parameters (`semiactive.baselines.PARAMETERS`) are set as ``controller.zeta_sky`` ...
+#: parameters (`semiactive.simple_laws.PARAMETERS`) are set as ``controller.zeta_sky`` ...
 CONTROLLER_KEYS = ("v_eps", *PARAMETERS)
 
 
@@ -142,7 +142,7 @@ def start_values(scenario, plant: PlantParams, names) -> dict[str, dict]:
     return values
 
 
-def scenario_data(parameters: dict) -> dict:
+def keys_from_start_values(parameters: dict) -> dict:
     """The scenario keys, as nested tables, that the start values ``parameters`` (by
     component, then variable) set; derived values and variables no key sets are left
     out (the caller checks them by `start_values`). A key that several variables set

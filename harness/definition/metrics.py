@@ -121,7 +121,7 @@ class Metric:
         Its column in ``compare``'s tables (with the unit).
     direction : str or None
         "vertical" or "lateral": the acceleration direction it measures, zero by symmetry
-        on the road that does not excite it (``compare.SYMMETRY_ZERO``).
+        on the road that does not excite it (``design_report.SYMMETRY_ZERO``).
     table : str or None
         The table of ``metrics.md`` it is a column of: "ride", "road holding", "tension",
         "facts".
@@ -189,7 +189,8 @@ CATALOGUE = (
              label=f"RMS of dynamic / static tire load, {axle} [–]", table="road holding",
              short=f"tire load RMS/static, {axle}")
       for axle, wheels in AXLES),
-    *(Metric(f"tire_tension_fraction_{w}", "–", f"share of samples in which {'at least one tire' if w == 'any' else f'the tire of wheel {w}'} "
+    *(Metric(f"tire_tension_fraction_{w}", "–",
+             f"share of samples in which {'at least one tire' if w == 'any' else f'the tire of wheel {w}'} "
              "is in tension, total load below zero (with lift-off: off the road)", signals=TIRE_SIGNALS,
              value=_tension(w), label=f"{'any tire' if w == 'any' else f'wheel {w}'} in tension [share of time]",
              table="tension", short=f"{'a tire' if w == 'any' else f'wheel {w}'} in tension")
@@ -212,7 +213,7 @@ CATALOGUE = (
     Metric("timeseries_sha256", "", "SHA-256 of the `timeseries.csv` these metrics belong to", **_LABEL),
     Metric("zero_by_symmetry", "", "`compare`: the metrics of this run that are zero by symmetry, i.e. round-off "
            "(`metrics.md` shows them as 0)", **_COMPARE),
-    Metric("psd", "", "`compare`: the parameters of the run's Fig. 18 PSD estimate (`compare.psd_parameters`)",
+    Metric("psd", "", "`compare`: the parameters of the run's Fig. 18 PSD estimate (`design_report.psd_parameters`)",
            **_COMPARE),
     Metric("vs_passive_percent", "%", "`compare`, a controlled design: per metric 100 (value / passive − 1) on "
            "the same road (null where not defined)", **_COMPARE),

@@ -26,9 +26,9 @@ from semiactive.road import AMPLITUDES, PHASES, ROAD_CLASSES, SEED_RANGE
 
 from harness.definition.config import ConfigError, Table, read_toml
 from harness.definition.mapping import COMPONENTS, CONTROLLER_KEYS, PLANT_KEYS, settable, start_values
+from harness.definition.metrics import METRIC_SIGNALS, T_SKIP
 from harness.definition.systems import available_systems, is_structure_file, load_system
 from harness.engine.master import Event
-from harness.definition.metrics import METRIC_SIGNALS, T_SKIP
 from harness.engine.system import SCHEMES, System, split
 
 _TOP = ("description", "system", "scheme", "design", "speed", "duration", "step", "road", "plant",
@@ -37,7 +37,7 @@ _ROAD = ("phase", "class", "seed", "fade_in", "amplitudes")
 _RECORD = ("variables", "every")
 _EVENT = ("time", "variable", "value")
 #: What a scenario without ``[record] variables`` records in its output files: the
-#: signals of the metrics (`METRIC_SIGNALS`) and of harness.compare's figures and claims
+#: signals of the metrics (`METRIC_SIGNALS`) and of harness.design_report's figures and claims
 #: (the damper force and stroke velocity of the front-left corner, Fig. 17).
 #: ``variables = "all"`` records every input and output of the FMUs.
 DEFAULT_RECORD = (*METRIC_SIGNALS, "plant.v_s1", "plant.F_d1")
@@ -65,7 +65,7 @@ class StructureFile:
     parameters : dict
         Its start values by component, then variable, typed as in the file.
     data : dict
-        The scenario keys that give these start values (`mapping.scenario_data`, the
+        The scenario keys that give these start values (`mapping.keys_from_start_values`, the
         mapping read backwards), its step and its duration: the defaults of the
         scenario's other keys.
     elements : dict

@@ -9,9 +9,8 @@ from pathlib import Path
 from semiactive.domain import STEP
 
 from harness.definition.config import ConfigError, Table, read_toml
-from harness.paths import SYSTEMS_DIR
 from harness.engine.system import SCHEMES, Component, System, Wiring, split
-
+from harness.paths import SYSTEMS_DIR
 
 #: The suffixes of the system structure files a scenario's ``system`` may name (an SSP
 #: archive, an OspSystemStructure.xml; read by harness/structure/).

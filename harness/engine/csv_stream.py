@@ -38,7 +38,7 @@ from typing import Callable
 import numpy as np
 
 try:
-    import fcntl                                # Linux and macOS
+    import fcntl  # Linux and macOS
 except ImportError:                             # pragma: no cover - Windows, where fork is not either
     fcntl = None
 

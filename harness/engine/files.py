@@ -11,7 +11,7 @@ import tempfile
 from pathlib import Path
 
 try:
-    import fcntl                                # Linux and macOS
+    import fcntl  # Linux and macOS
 except ImportError:                             # pragma: no cover - Windows
     fcntl = None
 

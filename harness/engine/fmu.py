@@ -30,11 +30,15 @@ from functools import partial
 from pathlib import Path
 
 import fmpy
-from fmpy import extract, read_model_description
+from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-from fmpy import calloc, free
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
 
 from harness.engine.fmi2 import SETTABLE, settable_before_initialization
 
@@ -295,7 +299,7 @@ class Slave:
             self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
-            from fmpy.logging import addLoggerProxy   # formats the variadic message
+            from fmpy.logging import addLoggerProxy  # formats the variadic message
             addLoggerProxy(ctypes.byref(self._callbacks))
         except ImportError:   # pragma: no cover - older fmpy
             pass

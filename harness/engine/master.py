@@ -5,7 +5,7 @@ Coupling schemes (docs/cosimulation.md), in the macro step from t_k to t_k+1:
 - **Gauss-Seidel** (the default): per component in the system's order, its connected
   inputs are set from the latest outputs, it does ``fmi2DoStep(t_k, h)``, and its outputs
   are read. With the order road -> plant -> controller this is exactly the loop of
-  `semiactive.closed_loop.simulate`: the plant steps with the heights of t_k+1 and the
+  `semiactive.closed_loop.simulate_monolithic`: the plant steps with the heights of t_k+1 and the
   command c_cmd(t_k), the controller answers the measurement of t_k+1, and its command
   is held by the plant over the next step.
 - **Jacobi**: every input is set from the outputs of t_k, then every component steps,

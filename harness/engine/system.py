@@ -23,7 +23,6 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-
 #: Coupling schemes the master implements.
 SCHEMES = ("gauss-seidel", "jacobi")
 #: A component name: an identifier (no dots, which separate "component.variable").

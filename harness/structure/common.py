@@ -217,9 +217,9 @@ class Structure:
     step: float | None = None
     parameter_set: str | None = None
 
-    def scenario_data(self) -> dict:
+    def as_scenario_data(self) -> dict:
         """Scenario data (the keys of ``scenarios/*.toml``) that give these parameter
-        values: the scenario mapping (`harness.definition.mapping.scenario_data`) read
+        values: the scenario mapping (`harness.definition.mapping.keys_from_start_values`) read
         backwards, with the file's step and duration. Plain data: the definition layer
         checks it (`scenario_file`, `harness.definition.scenario.Scenario.from_data`).
 
@@ -231,7 +231,7 @@ class Structure:
         if self.start not in (None, 0.0):
             raise ConfigError(str(self.path), _start_element(self.path), f"start time {self.start!r} s is not "
                               "supported", "0 (the harness starts every run at 0)")
-        data = mapping.scenario_data({name: dict(values) for name, values in self.parameters.items()})
+        data = mapping.keys_from_start_values({name: dict(values) for name, values in self.parameters.items()})
         if self.step is not None:
             data["step"] = self.step
         if self.stop is not None:
@@ -240,20 +240,20 @@ class Structure:
 
     def scenario_file(self) -> StructureFile:
         """The file as a scenario takes it (`StructureFile`): its system, its start values,
-        their scenario data (`Structure.scenario_data`) and the element of each, for the errors
+        their scenario data (`Structure.as_scenario_data`) and the element of each, for the errors
         `Scenario.from_data` raises when it checks them.
 
         Raises
         ------
         ConfigError
-            As `Structure.scenario_data`.
+            As `Structure.as_scenario_data`.
         """
         elements = {}
         for component, values in self.parameters.items():
             elements[component, None] = _element(self.path, component)
             elements.update(((component, name), _element(self.path, component, name)) for name in values)
         return StructureFile(self.path, self.system, {name: dict(values) for name, values in self.parameters.items()},
-                             self.scenario_data(), elements)
+                             self.as_scenario_data(), elements)
 
 
 def _start_element(path: Path) -> str:

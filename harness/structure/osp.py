@@ -13,8 +13,19 @@ from __future__ import annotations
 from pathlib import Path
 
 from harness.engine.system import FMU_PATH_ALLOWED, SCHEMES, Component, System, Wiring, fmu_path_problem, split
-from harness.structure.common import (MAX_XML_BYTES, OSP_NS, VALUE_TYPES, Structure, file_error, format_value,
-                                      parse_number, parse_value, read_interfaces, xml_root, xml_text)
+from harness.structure.common import (
+    MAX_XML_BYTES,
+    OSP_NS,
+    VALUE_TYPES,
+    Structure,
+    file_error,
+    format_value,
+    parse_number,
+    parse_value,
+    read_interfaces,
+    xml_root,
+    xml_text,
+)
 
 
 def _q(tag: str) -> str:

@@ -33,10 +33,27 @@ from pathlib import Path
 from harness.definition.config import ConfigError
 from harness.engine.system import FMU_PATH_ALLOWED, SCHEMES, Component, System, Wiring, fmu_path_problem, split
 from harness.paths import MAIN_SCENARIO
-from harness.structure.common import (FMU_MIME, HARNESS_ANNOTATION, MAX_ARCHIVE_BYTES, MAX_ARCHIVE_MEMBERS,
-                                      MAX_XML_BYTES, MODEL_NAME, NS, OSP_ANNOTATION, SSD_FILE, SSP_FILE,
-                                      VALUE_TYPES, Structure, file_error, format_value, parse_number, parse_value,
-                                      read_interfaces, xml_root, xml_text)
+from harness.structure.common import (
+    FMU_MIME,
+    HARNESS_ANNOTATION,
+    MAX_ARCHIVE_BYTES,
+    MAX_ARCHIVE_MEMBERS,
+    MAX_XML_BYTES,
+    MODEL_NAME,
+    NS,
+    OSP_ANNOTATION,
+    SSD_FILE,
+    SSP_FILE,
+    VALUE_TYPES,
+    Structure,
+    file_error,
+    format_value,
+    parse_number,
+    parse_value,
+    read_interfaces,
+    xml_root,
+    xml_text,
+)
 
 #: Bytes read from an archive member at a time.
 _CHUNK = 2**20

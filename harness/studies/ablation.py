@@ -23,7 +23,7 @@ import numpy as np
 from semiactive.domain import DEFAULT_SPEED
 
 from harness.studies.execute import Execution
-from harness.studies.runs import cosim_spec, scenario_data, synthesis_spec
+from harness.studies.runs import cosim_spec, study_scenario, synthesis_spec
 from harness.studies.store import OK
 from harness.studies.study import figure
 from harness.studies.verdicts import MARGIN_PERCENT, mean_ci, shifted_cell, verdict_word
@@ -104,8 +104,8 @@ class Ablation:
     def spec(self, variant: str, design: str, K_w2: float | None, seed: int, phase: str = "antiphase") -> dict:
         """A co-simulation of ``design`` with the variant (``K_w2`` None: passive, no synthesis)."""
         v = VARIANTS[variant]
-        scenario = scenario_data(phase, self.duration, design=design, speed=self.speed, seed=seed,
-                                 amplitudes="random", **dict(v.plant))
+        scenario = study_scenario(phase, self.duration, design=design, speed=self.speed, seed=seed,
+                                  amplitudes="random", **dict(v.plant))
         if K_w2 is None:
             return cosim_spec(scenario)
         if v.v_eps is not None:

@@ -1,7 +1,7 @@
 """The baselines study: the simple semi-active laws tuned, and set against the H-infinity designs.
 
 Each law's one tuning parameter (skyhook ``zeta_sky``, SH-ADD ``f_cross``,
-`semiactive.baselines`) is swept on several road realisations, by the damping study's
+`semiactive.simple_laws`) is swept on several road realisations, by the damping study's
 criterion: the Wk-weighted vertical RMS on the coordinate road plus the Wd-weighted
 lateral RMS on the antiphase road. The laws at their shipped defaults then run next to
 passive and the H-infinity designs on the same realisations: means with 95 % confidence
@@ -17,13 +17,14 @@ from typing import ClassVar
 import numpy as np
 from matplotlib.ticker import NullFormatter
 
-from semiactive import baselines
-from semiactive.designs import CATALOGUE, PAPER_DESIGNS as H_INF
+from semiactive import simple_laws
+from semiactive.designs import CATALOGUE
+from semiactive.designs import PAPER_DESIGNS as H_INF
 from semiactive.domain import DEFAULT_SPEED, LAW_DESIGNS
 
 from harness.definition.metrics import T_SKIP
 from harness.studies.execute import Execution
-from harness.studies.runs import cosim_spec, scenario_data
+from harness.studies.runs import cosim_spec, study_scenario
 from harness.studies.store import OK, run_key
 from harness.studies.study import figure
 from harness.studies.verdicts import MARGIN_PERCENT, mean_halfwidth, word_of
@@ -89,11 +90,11 @@ class Baselines:
 
     def spec(self, design: str, phase: str, seed: int, value: float | None = None) -> dict:
         """A run: ``design`` on road ``phase`` of ``seed``; a law with its tuning parameter
-        at ``value`` (default: the shipped default, `semiactive.baselines.PARAMETERS`,
+        at ``value`` (default: the shipped default, `semiactive.simple_laws.PARAMETERS`,
         written out so that a changed default is another run)."""
-        data = scenario_data(phase, self.duration, design=design, speed=self.speed, seed=seed)
+        data = study_scenario(phase, self.duration, design=design, speed=self.speed, seed=seed)
         if design in TUNING:
-            value = baselines.PARAMETERS[TUNING[design]][0] if value is None else value
+            value = simple_laws.PARAMETERS[TUNING[design]][0] if value is None else value
             data["controller"] = {TUNING[design]: float(value)}
         return cosim_spec(data)
 
@@ -123,7 +124,7 @@ class Baselines:
                     for v in values]
             means = np.array([r["criterion"][0] for r in rows])
             best = int(np.nanargmin(means)) if np.isfinite(means).any() else None
-            default = baselines.PARAMETERS[TUNING[law]][0]
+            default = simple_laws.PARAMETERS[TUNING[law]][0]
             out[law] = {"parameter": TUNING[law], "rows": rows, "optimum": None if best is None else values[best],
                         "default": default, "default_is_optimum": best is not None and values[best] == default}
         return out
@@ -142,10 +143,10 @@ class Baselines:
 
     def report(self, runs: Execution, out: Path) -> tuple[dict, str]:
         sweep, comparison = self._sweep(runs), self._comparison(runs)
-        rule = {"skyhook_critical_damping_N_s_per_m": baselines.skyhook_damping(1.0),
-                "corner_body_hz": baselines.corner_frequencies()[0].tolist(),
-                "corner_wheel_hop_hz": baselines.corner_frequencies()[1].tolist(),
-                "f_cross_rule_hz": baselines.crossover_hz()}
+        rule = {"skyhook_critical_damping_N_s_per_m": simple_laws.skyhook_damping(1.0),
+                "corner_body_hz": simple_laws.corner_frequencies()[0].tolist(),
+                "corner_wheel_hop_hz": simple_laws.corner_frequencies()[1].tolist(),
+                "f_cross_rule_hz": simple_laws.crossover_hz()}
         results = {"seeds": list(self.seeds), "rule": rule, "sweep": sweep, **comparison}
         self._figure(sweep, comparison, out)
         return results, "\n".join(self._summary(sweep, comparison, rule))

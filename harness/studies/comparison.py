@@ -8,9 +8,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
 
-from harness import compare
-from harness.paths import SCENARIOS_DIR
+from harness import design_report
 from harness.definition.config import read_toml
+from harness.paths import SCENARIOS_DIR
 from harness.studies.execute import Execution
 from harness.studies.store import OK
 
@@ -19,7 +19,7 @@ from harness.studies.store import OK
 class Comparison:
     """Paper Figs. 16-18: passive and both H-infinity designs on both roads.
 
-    One task: the harness's comparison (`harness.compare.compare`), which writes the
+    One task: the harness's comparison (`harness.design_report.compare`), which writes the
     figures ``fig16_time_histories.png``, ``fig17_lissajous.png``, ``fig18_psd.png`` and ``metrics.md``
     into the study directory. Its spec holds the paper scenarios it starts from.
     """
@@ -33,7 +33,7 @@ class Comparison:
 
     def runs(self) -> list[dict]:
         return [{"kind": "compare", "duration": self.duration, "seed": self.seed,
-                 "scenarios": {road: read_toml(SCENARIOS_DIR / f"paper_{road}.toml") for road in compare.ROADS}}]
+                 "scenarios": {road: read_toml(SCENARIOS_DIR / f"paper_{road}.toml") for road in design_report.ROADS}}]
 
     def report(self, runs: Execution, out: Path) -> tuple[dict, str]:
         rec = runs.get(self.runs()[0])

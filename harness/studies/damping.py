@@ -15,7 +15,7 @@ from semiactive.domain import DEFAULT_SPEED
 
 from harness.definition.metrics import T_SKIP
 from harness.studies.execute import Execution
-from harness.studies.runs import cosim_spec, scenario_data
+from harness.studies.runs import cosim_spec, study_scenario
 from harness.studies.study import figure, json_floats
 from harness.studies.verdicts import MARGIN_PERCENT
 
@@ -50,8 +50,8 @@ class Damping:
         return self.c_lo + self.spacing * np.arange(n)
 
     def spec(self, C_f: float, C_r: float, phase: str) -> dict:
-        return cosim_spec(scenario_data(phase, self.duration, speed=self.speed, seed=self.seed,
-                                        C_f=float(C_f), C_r=float(C_r)))
+        return cosim_spec(study_scenario(phase, self.duration, speed=self.speed, seed=self.seed,
+                                         C_f=float(C_f), C_r=float(C_r)))
 
     def points(self):
         grid = [(cf, cr) for cf in self.values for cr in self.values]

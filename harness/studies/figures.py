@@ -24,8 +24,7 @@ from semiactive.domain import DEFAULT_SPEED, FADE_IN, PHASES, STEP
 from semiactive.iso2631 import weighting_gain
 from semiactive.parameters import PlantParams
 from semiactive.plant import DiscretePlant, damper_rate
-from semiactive.road import (CLASS_STEP, N0, ROAD_CLASSES, RoadInput, RoadProfile, class_psd_level,
-                             displacement_psd)
+from semiactive.road import CLASS_STEP, N0, ROAD_CLASSES, RoadInput, RoadProfile, class_psd_level, displacement_psd
 
 from harness.definition.scenario import Scenario
 from harness.definition.systems import load_system
@@ -52,7 +51,7 @@ def class_boundaries() -> dict[str, float]:
 
 def profile_psd(profile: RoadProfile, segment: float) -> tuple[np.ndarray, np.ndarray]:
     """One-sided Welch PSD of a profile (Hann window, half overlap): n [cycle/m], Gd [m³]."""
-    from scipy.signal import welch            # here: every study worker imports this module
+    from scipy.signal import welch  # here: every study worker imports this module
 
     return welch(profile.z, fs=1.0 / profile.dx, nperseg=int(round(segment / profile.dx)))
 
@@ -267,7 +266,7 @@ class Figures:
     def _sensitivity(self, out: Path) -> dict:
         """Fig. 7: ISO 2631-1 Wk, Wd (the metrics' band-limited filters and the unlimited
         Ht·Hs) and the H-infinity weights W1, W2 built on them, divided by their gains."""
-        from semiactive.synthesis import DESIGNS, K_W1, weights   # the [synthesis] extra
+        from semiactive.synthesis import DESIGNS, K_W1, weights  # the [synthesis] extra
 
         f = np.geomspace(self.f_min, self.f_max, self.points)
         K_w2 = DESIGNS["hinf_susp"].K_w2
@@ -293,7 +292,7 @@ class Figures:
 
     def _weights(self, out: Path) -> dict:
         """Fig. 13: the weights of the generalized plant, by `synthesis.plot_weights`."""
-        from semiactive.synthesis import DESIGNS, plot_weights, weights   # the [synthesis] extra
+        from semiactive.synthesis import DESIGNS, plot_weights, weights  # the [synthesis] extra
 
         K_w2 = DESIGNS["hinf_susp"].K_w2
         plot_weights(out / "fig13_weights.png", K_w2)
@@ -415,7 +414,8 @@ def _summary(data: dict) -> str:
         "frequency-response study's `fig10_delay_pade.png`).", "",
         f"Fig. 4, class {psd['road_class']}, {len(psd['seeds'])} seeds (mean ± 95 % CI): Gd at "
         f"n = {n0['n_cycle_per_m']:.4f} cycle/m {n0['mean_m3']:.4g} ± {n0['ci95_m3']:.2g} m³ "
-        f"(ISO {n0['iso_m3']:.4g}; class band {psd['class_band_at_n0_m3'][0]:.3g}–{psd['class_band_at_n0_m3'][1]:.3g}); "
+        f"(ISO {n0['iso_m3']:.4g}; class band "
+        f"{psd['class_band_at_n0_m3'][0]:.3g}–{psd['class_band_at_n0_m3'][1]:.3g}); "
         f"fit over {fit['band_cycle_per_m'][0]:g}–{fit['band_cycle_per_m'][1]:g} cycle/m: Gd(n0) "
         f"{fit['level_at_n0_m3']:.4g} ± {fit['level_ci95_m3']:.2g} m³, slope {fit['slope']:.4f} ± "
         f"{fit['slope_ci95']:.2g} (ISO: -2).", "",
@@ -426,7 +426,8 @@ def _summary(data: dict) -> str:
                                                   for ph, v in prof["left_right_correlation"].items()) + ".", "",
         "Fig. 7: peaks " + ", ".join(f"{k} {v['gain']:.3f} at {v['f_hz']:.2f} Hz" for k, v in sens["peak"].items())
         + ".", "",
-        f"Fig. 15: F/v over |v| > {V_RATIO_MIN:g} m/s per command [N s/m] (range {dmp['c_min']:g}–{dmp['c_max']:g}):", "",
+        f"Fig. 15: F/v over |v| > {V_RATIO_MIN:g} m/s per command [N s/m] "
+        f"(range {dmp['c_min']:g}–{dmp['c_max']:g}):", "",
         "| command | F/v min | F/v max | c at the end | min power F·v [W] |", "|---|---|---|---|---|",
         *(f"| {k} | {v['F_over_v_min']:.1f} | {v['F_over_v_max']:.1f} | {v['c_end']:.1f} | {v['power_min_W']:.3g} |"
           for k, v in fv.items()), "",

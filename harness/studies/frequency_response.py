@@ -54,7 +54,7 @@ def antiphase_response(p: PlantParams, f_hz, delay: str = "exact", pade_order: i
     if delay == "exact":
         d = np.exp(-s * tau)
     elif delay == "pade":
-        import control       # here: a co-simulation worker, which imports this module, needs no control
+        import control  # here: a co-simulation worker, which imports this module, needs no control
 
         num, den = control.pade(tau, pade_order)
         d = np.polyval(num, s) / np.polyval(den, s)
@@ -206,7 +206,7 @@ class FrequencyResponse:
     def _delay(self, f_hop, results) -> dict:
         """``results["delay"]``: the delay itself; the Padé approximation is an exact all-pass,
         its phase lag is bounded. Returns speed -> (tau, Padé numerator, denominator)."""
-        import control       # here: a co-simulation worker, which imports this module, needs no control
+        import control  # here: a co-simulation worker, which imports this module, needs no control
 
         phase, fd = {}, np.geomspace(self.f_min, self.f_max, 20 * self.points)
         for V in self.speeds:
@@ -268,7 +268,7 @@ class FrequencyResponse:
         """Paper Fig. 10, the delay and its Padé approximation at each speed, against the
         design's model of the Padé error (the weight We on the rear road, docs/controller.md
         §3.7): ``results["delay"]`` gets the curves and ``fig10_delay_pade.png``."""
-        from semiactive.synthesis import SHAPES, weights      # the [synthesis] extra, as control
+        from semiactive.synthesis import SHAPES, weights  # the [synthesis] extra, as control
 
         s = 2j * np.pi * f
         we = np.abs(weights(1.0)["We"](s))                     # K_w2 does not enter We

@@ -17,7 +17,7 @@ from scipy.stats import spearmanr
 from semiactive.domain import DEFAULT_SPEED
 
 from harness.studies.execute import Execution
-from harness.studies.runs import cosim_spec, scenario_data, synthesis_spec
+from harness.studies.runs import cosim_spec, study_scenario, synthesis_spec
 from harness.studies.store import OK
 from harness.studies.study import figure, json_floats
 
@@ -43,7 +43,7 @@ class Kw2:
         return replace(self, K_w2=(1.0, 100.0, 4000.0), duration=4.0)
 
     def spec(self, design: str, K_w2: float | None) -> dict:
-        scenario = scenario_data("antiphase", self.duration, design=design, speed=self.speed, seed=self.seed)
+        scenario = study_scenario("antiphase", self.duration, design=design, speed=self.speed, seed=self.seed)
         return cosim_spec(scenario, None if K_w2 is None else synthesis_spec(design, K_w2, self.speed))
 
     def runs(self) -> list[dict]:
@@ -87,7 +87,8 @@ class Kw2:
         axes[1].set_title("(b) lateral acceleration, Wd", fontsize=9)
         fig.savefig(out / "fig14_kw2.png", dpi=110)
 
-        header = "| K_w2 | " + " | ".join(f"{d} {m}" for d in self.designs for m in ("a_phi_rms", "ay_wd_rms", "γ")) + " |"
+        header = ("| K_w2 | " + " | ".join(f"{d} {m}" for d in self.designs for m in ("a_phi_rms", "ay_wd_rms", "γ"))
+                  + " |")
         rows = [header, "|---|" + "---|" * (3 * len(self.designs))]
         for i, k in enumerate(self.K_w2):
             cells = [format(v, f) if v is not None else "failed" for d in self.designs

@@ -1,8 +1,8 @@
 """The reduction study: the order of the balanced-truncated H-infinity controllers.
 
 For each full design (fmu_src/designs/*.npz) and each candidate order r, the balanced
-truncation `semiactive.reduction.reduce` is checked (stable, discrete at 1 ms, its poles)
-and run in the monolithic loop (`semiactive.closed_loop.simulate`: the FMUs' model
+truncation `semiactive.balanced_truncation.reduce` is checked (stable, discrete at 1 ms, its poles)
+and run in the monolithic loop (`semiactive.closed_loop.simulate_monolithic`: the FMUs' model
 objects, no FMI) on the same road realisations as the full design: ISO 8608 class C,
 seeds 1..20, in two samples -- random line amplitudes (each realisation its own RMS: the
 robustness study's realisations at the design speed, driven 20 s instead of its 8 s) and
@@ -11,7 +11,7 @@ coordinate road (Wk a_z RMS) and on the antiphase road (Wd a_y RMS). An order is
 when the 95 % confidence interval of the mean per-realisation ratio reduced / full lies
 inside 1 +- 1 % for both metrics in both samples; the chosen order is the smallest from
 which every larger order tried is within (an order that passes between failing ones is
-not taken). The shipped orders (`semiactive.reduction.REDUCED`) are this study's result,
+not taken). The shipped orders (`semiactive.balanced_truncation.REDUCED`) are this study's result,
 data, not re-chosen at build time; the summary flags a difference. No co-simulation
 runs, so no Dask cluster; `control` and `slycot` are imported by the report only.
 """
@@ -25,17 +25,17 @@ from typing import ClassVar
 import numpy as np
 
 from semiactive import assembly
-from semiactive.closed_loop import simulate
+from semiactive.closed_loop import simulate_monolithic
 from semiactive.controller import V_EPS, DiscreteController, HinfRuntime
 from semiactive.domain import DEFAULT_SPEED, PHASES, STEP
 from semiactive.iso2631 import weighted_rms
 from semiactive.parameters import PlantParams
 from semiactive.plant import DiscretePlant
 
+from harness.definition.metrics import BY_KEY, T_SKIP
 from harness.definition.scenario import Scenario
 from harness.definition.systems import load_system
 from harness.engine.master import step_count
-from harness.definition.metrics import BY_KEY, T_SKIP
 from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
 from harness.studies.study import figure
@@ -59,7 +59,8 @@ def loop_metric(controller: DiscreteController, phase: str, seed: int, duration:
     values = scenario.parameters(load_system("closed_loop"))
     road = assembly.road(values["road"])
     runtime = assembly.hinf_runtime(controller, {"v_eps": V_EPS, **values["controller"]})   # the FMU's default v_eps
-    out = simulate(DiscretePlant(scenario.plant_params(), STEP), road, runtime, step_count(0.0, duration, STEP))
+    out = simulate_monolithic(DiscretePlant(scenario.plant_params(), STEP), road, runtime,
+                              step_count(0.0, duration, STEP))
     _, signal, weight = METRICS[phase]
     return weighted_rms(out[signal], STEP, weight, T_SKIP)
 
@@ -119,13 +120,13 @@ class Reduction:
 
     def _order_row(self, full, r: int, reference: dict) -> dict:
         """One candidate order: its checks, poles and ratios to the full design."""
-        from semiactive import reduction, synthesis       # build time: control, slycot
+        from semiactive import balanced_truncation, synthesis  # build time: control, slycot
 
-        reduced = reduction.reduce(full, r)
+        reduced = balanced_truncation.reduce(full, r)
         row = {"order": r}
         try:
-            facts = reduction.check(reduced, full)
-        except reduction.ReductionError as e:
+            facts = balanced_truncation.check(reduced, full)
+        except balanced_truncation.ReductionError as e:
             return {**row, "stable": False, "error": str(e)}
         loop = np.abs(synthesis.closed_loop_poles(reduced, PlantParams(V=full.V))).max()
         row.update(stable=bool(loop < 1.0), max_abs_z=facts["max_abs_z"], loop_max_abs_z=float(loop),
@@ -145,12 +146,12 @@ class Reduction:
         return row
 
     def _design(self, design: str) -> dict:
-        from semiactive import reduction
+        from semiactive import balanced_truncation
 
         full = DiscreteController.load(DESIGNS_DIR / f"{design}.npz")
         reference = self._metrics(full)
         rows = [self._order_row(full, r, reference) for r in self.orders if r < full.order]
-        hsv = reduction.hankel_singular_values(full)
+        hsv = balanced_truncation.hankel_singular_values(full)
         out = {"full_order": full.order, "hsv": hsv.tolist(),
                "full": {a: {k: {"mean": float(v.mean()), "values": v.tolist()} for k, v in m.items()}
                         for a, m in reference.items()},
@@ -158,12 +159,12 @@ class Reduction:
                "chosen_by_mean": _first_of_the_rest(rows, "mean_within"),
                "smallest_within": next((row["order"] for row in rows if row.get("within")), None)}
         name = f"{design}_reduced"
-        shipped = reduction.REDUCED.get(name)
+        shipped = balanced_truncation.REDUCED.get(name)
         out["shipped"] = None if shipped is None else shipped.order
         order = out["chosen"] if out["chosen"] is not None else out["shipped"]
         if order is not None:
-            reduced = reduction.reduce(full, order, name)
-            out["reduced"] = reduction.check(reduced, full)
+            reduced = balanced_truncation.reduce(full, order, name)
+            out["reduced"] = balanced_truncation.check(reduced, full)
             cost = step_cost({"full": full, "reduced": reduced}, self.step_repeats, self.step_number)
             out["step_s"] = {**cost, "ratio": cost["reduced"] / cost["full"]}
         return out
@@ -200,11 +201,13 @@ class Reduction:
 
     def _summary(self, results: dict) -> str:
         lines = [f"Balanced truncation (SLICOT AB09MD) of the continuous controller, Tustin at {STEP * 1e3:g} ms; "
-                 f"each order run in the monolithic loop on {len(self.seeds)} class-C roads per phase and sample (seeds "
+                 f"each order run in the monolithic loop on {len(self.seeds)} class-C roads per phase and sample "
+                 "(seeds "
                  f"{self.seeds[0]}..{self.seeds[-1]}; samples: {', '.join(self.samples)} line amplitudes), "
                  f"{self.duration:g} s at {DEFAULT_SPEED:g} m/s, RMS after {T_SKIP:g} s. Ratio reduced / full per "
                  f"realisation: mean and 95 % CI (Student t). Within: every CI inside ±{self.tolerance:g} %; chosen: "
-                 "the smallest stable order from which every larger order tried is within. Figure `reduction_orders.png`."]
+                 "the smallest stable order from which every larger order tried is within. "
+                 "Figure `reduction_orders.png`."]
         cols = [f"{k} ({a})" for a in self.samples for k in ("Wk a_z", "Wd a_y")]
         for design, res in results.items():
             lines += ["", f"## {design} (full order {res['full_order']})", "",
@@ -214,8 +217,10 @@ class Reduction:
             for r in res["orders"]:
                 lines.append(self._row_text(r, len(cols)))
             lines += ["", f"Chosen order: {res['chosen']} (by the means alone: {res['chosen_by_mean']}; smallest "
-                          f"within: {res['smallest_within']}); shipped (`semiactive.reduction.REDUCED`): {res['shipped']}"
-                      + ("" if res["chosen"] == res["shipped"] else " — **differs: update REDUCED and the docs**") + "."]
+                          f"within: {res['smallest_within']}); shipped "
+                          f"(`semiactive.balanced_truncation.REDUCED`): {res['shipped']}"
+                      + ("" if res["chosen"] == res["shipped"] else " — **differs: update REDUCED and the docs**")
+                      + "."]
             if "step_s" in res:
                 c = res["step_s"]
                 lines.append(f"HinfRuntime.step: full {1e6 * c['full']:.2f} µs, reduced {1e6 * c['reduced']:.2f} µs "

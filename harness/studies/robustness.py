@@ -25,17 +25,17 @@ from typing import ClassVar
 
 import numpy as np
 
-from semiactive.designs import PAPER_DESIGNS as H_INF, STYLES
+from semiactive.designs import PAPER_DESIGNS as H_INF
+from semiactive.designs import STYLES
 from semiactive.domain import DEFAULT_SPEED, DESIGNS, MATRIX_DESIGNS, PHASES
 
 from harness.definition.metrics import BY_KEY, T_SKIP
 from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
-from harness.studies.runs import cosim_spec, scenario_data, synthesis_spec
+from harness.studies.runs import cosim_spec, study_scenario, synthesis_spec
 from harness.studies.store import OK, run_key
 from harness.studies.study import figure
-from harness.studies.verdicts import (HOLDS, MARGIN_PERCENT, REVERSED, RULE, cell, combine, grade, mean_ci,
-                                      verdict_word)
+from harness.studies.verdicts import HOLDS, MARGIN_PERCENT, REVERSED, RULE, cell, combine, grade, mean_ci, verdict_word
 
 #: The metric each road is judged by (the other direction is round-off there).
 MAIN = {"coordinate": "az_wk_rms", "antiphase": "ay_wd_rms"}
@@ -136,7 +136,7 @@ class Robustness:
     @property
     def chosen(self) -> dict[str, float]:
         """The shipped designs' K_w2 (`semiactive.synthesis.DESIGNS`; client side only)."""
-        from semiactive.synthesis import DESIGNS as SHIPPED     # control and slycot: never in a cosim task
+        from semiactive.synthesis import DESIGNS as SHIPPED  # control and slycot: never in a cosim task
 
         return {d: SHIPPED[d].K_w2 for d in H_INF}
 
@@ -144,8 +144,8 @@ class Robustness:
              damping=None) -> dict:
         """One co-simulation: ``design`` (its ``variant``) on road ``phase`` of ``seed`` at ``speed``."""
         plant = {} if damping is None else {"C_f": float(damping[0]), "C_r": float(damping[1])}
-        data = scenario_data(phase, self.duration, design=design, speed=speed, seed=seed, amplitudes=amplitudes,
-                             **plant)
+        data = study_scenario(phase, self.duration, design=design, speed=speed, seed=seed, amplitudes=amplitudes,
+                              **plant)
         return cosim_spec(data, None if variant is None else _synthesis(design, *variant))
 
     def _variants(self) -> list[tuple[str, str, tuple | None]]:

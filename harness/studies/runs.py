@@ -20,11 +20,11 @@ import numpy as np
 from semiactive.domain import CONTROLLER_RESOURCES, DEFAULT_SPEED, FADE_IN, STEP
 from semiactive.parameters import PlantParams
 
-from harness import compare, runner, structure
-from harness.paths import FMU_SOURCES
+from harness import design_report, runner, structure
 from harness.definition.metrics import T_SKIP, finite_metrics
-from harness.engine.results import NonFiniteError
 from harness.definition.scenario import Scenario
+from harness.engine.results import NonFiniteError
+from harness.paths import FMU_SOURCES
 from harness.studies.store import OK, run_key
 
 #: Signals each co-simulation records besides the metric signals (a_z, a_y).
@@ -33,8 +33,8 @@ ROLL_SIGNALS = ("plant.a_phi", "plant.phi")
 
 # -- Run specifications -------------------------------------------------------------------
 
-def scenario_data(phase: str, duration: float, *, design: str = "passive", speed: float = DEFAULT_SPEED,
-                  seed: int = 1, road_class: str = "C", amplitudes: str = "fixed", **plant) -> dict:
+def study_scenario(phase: str, duration: float, *, design: str = "passive", speed: float = DEFAULT_SPEED,
+                   seed: int = 1, road_class: str = "C", amplitudes: str = "fixed", **plant) -> dict:
     """A scenario of the harness (``scenarios/*.toml`` as a dict) with every plant parameter.
 
     All plant parameters are written out, not only the changed ones, so the scenario is
@@ -90,7 +90,7 @@ def synthesis_spec(design: str, K_w2: float, V: float = DEFAULT_SPEED, dt: float
     """
     from dataclasses import replace
 
-    from semiactive import synthesis      # here: control and slycot only where a synthesis is
+    from semiactive import synthesis  # here: control and slycot only where a synthesis is
 
     return {"kind": "synthesis", **synthesis.design_inputs(
         design, K_w2, V, dt, shapes=replace(synthesis.SHAPES, **(shapes or {})), force_lag=force_lag, plant=plant)}
@@ -108,7 +108,7 @@ def run_one(scenario: dict, fmu_dir, controller_fmu=None) -> dict:
     Parameters
     ----------
     scenario : dict
-        Scenario data (`scenario_data`).
+        Scenario data (`study_scenario`).
     fmu_dir : str or Path
         Directory with Road.fmu, VehiclePlant.fmu and HinfController.fmu.
     controller_fmu : str or Path, optional
@@ -159,7 +159,7 @@ def controller_fmu(controller, dest: Path) -> Path:
     RuntimeError
         If the build fails (with pythonfmu's output).
     """
-    from harness.build.fmu import OPTIONS, build_fmu     # the one builder of the project's FMUs
+    from harness.build.fmu import OPTIONS, build_fmu  # the one builder of the project's FMUs
 
     with tempfile.TemporaryDirectory(prefix="controller_fmu_") as tmp:
         designs = Path(tmp) / CONTROLLER_RESOURCES
@@ -181,7 +181,7 @@ def synthesize_run(spec: dict, fmu_dir, out_dir, upstream=None) -> dict:
         ``unstable_poles`` (Re s > 0),
         ``fmu`` (the controller FMU, relative to ``out_dir``) and ``synthesis_s``.
     """
-    from semiactive import synthesis      # here: only a synthesis task needs control and slycot
+    from semiactive import synthesis  # here: only a synthesis task needs control and slycot
 
     # The spec's design model and shapes as the synthesis's arguments (JSON lists back to tuples).
     plant = {k: v for k, v in spec["plant"].items() if k not in ("V", "use_suspension_model")}
@@ -210,8 +210,8 @@ def cosim_run(spec: dict, fmu_dir, out_dir, upstream: dict | None = None) -> dic
 
 
 def compare_run(spec: dict, fmu_dir, out_dir, upstream=None) -> dict:
-    """The harness's comparison (`harness.compare.compare`) into ``out_dir``: its metrics table."""
-    return compare.compare(out_dir, fmu_dir, spec["duration"], spec["seed"])
+    """The harness's comparison (`harness.design_report.compare`) into ``out_dir``: its metrics table."""
+    return design_report.compare(out_dir, fmu_dir, spec["duration"], spec["seed"])
 
 
 #: The task of each spec kind; called as ``task(spec, fmu_dir, out_dir, upstream)``.

@@ -17,8 +17,9 @@ A key covers a run's parameters: where the FMUs sit is not part of a spec (the s
 study may run from another build directory or host; the record names the directory it
 ran with), nor is the code inside them. After a change of the model, start the study
 in a fresh directory (a synthesis spec holds the hash of the synthesis's and the model
-modules' source, `semiactive.synthesis.design_inputs`, so syntheses are redone by themselves). Two processes writing the same
-directory do not corrupt it (each file is replaced whole), they only duplicate work.
+modules' source, `semiactive.synthesis.design_inputs`, so syntheses are redone by
+themselves). Two processes writing the same directory do not corrupt it (each file is
+replaced whole), they only duplicate work.
 """
 from __future__ import annotations
 

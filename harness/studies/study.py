@@ -13,12 +13,12 @@ from dataclasses import asdict, dataclass, fields
 from typing import Callable
 
 import numpy as np
-from matplotlib.figure import Figure      # no pyplot: PNGs through Agg, no display, no global state
+from matplotlib.figure import Figure  # no pyplot: PNGs through Agg, no display, no global state
 
 from harness.definition.config import ConfigError, toml_text
 from harness.definition.scenario import Scenario
-from harness.structure import scenario_file
 from harness.engine.files import finite_or_none, output_dir, write_atomic, write_json
+from harness.structure import scenario_file
 from harness.studies.execute import Execution, brief, execute
 from harness.studies.faults import ClusterFault
 from harness.studies.store import run_key

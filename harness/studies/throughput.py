@@ -20,7 +20,7 @@ import numpy as np
 
 from harness.engine.files import write_atomic, write_json
 from harness.studies.execute import attempt, brief, dask_client, execute
-from harness.studies.runs import cosim_run, cosim_spec, scenario_data
+from harness.studies.runs import cosim_run, cosim_spec, study_scenario
 from harness.studies.store import OK
 
 
@@ -66,7 +66,7 @@ def throughput(fmu_dir, out_dir, workers=(1, 2), runs: int = 24, repeats: int = 
     load = []
 
     def specs(n):
-        return [cosim_spec(scenario_data("antiphase", duration, seed=next(seeds))) for _ in range(n)]
+        return [cosim_spec(study_scenario("antiphase", duration, seed=next(seeds))) for _ in range(n)]
 
     def on_dask(client, n, where):
         done = execute(specs(n), where, client, fmu_dir, label="throughput", progress=progress)

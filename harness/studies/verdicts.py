@@ -9,7 +9,7 @@ claim says is its *sense*: ``"below"`` (the first side is lower: effect < 0), ``
 smallest effect that counts: an effect within ±m of the reference is "equal".
 `MARGIN_PERCENT`, 1 % of the reference, is this project's choice (the paper states no size
 for any of its claims): the tolerance of "equal" in the comparison's rules,
-`harness.compare.SAME_TOL_PERCENT`, so that two controllers cannot be both "equal" and
+`harness.design_report.SAME_TOL_PERCENT`, so that two controllers cannot be both "equal" and
 one "better" by the same numbers. A claim of a stated size ("at least 5 % lower") is the
 same rule with that size as its margin; every such size in this project is its own choice
 and is named so where it is used.
@@ -48,7 +48,7 @@ from typing import Iterable, Mapping
 import numpy as np
 from scipy.stats import t as student_t
 
-from harness.compare import SAME_TOL_PERCENT
+from harness.design_report import SAME_TOL_PERCENT
 
 REPRODUCED, PARTLY, NOT_REPRODUCED, NOT_CHECKABLE = ("reproduced", "partly reproduced", "not reproduced",
                                                      "not checkable")

@@ -48,11 +48,30 @@ from __future__ import annotations
 import abc
 
 from .description import BASE_UNITS, complete_model_description
-from .entry import (_getter, _setter, do_step, enter_initialization_mode, exit_initialization_mode, get_real,
-                    set_real, setup_experiment, terminate, to_xml)
+from .entry import (
+    _getter,
+    _setter,
+    do_step,
+    enter_initialization_mode,
+    exit_initialization_mode,
+    get_real,
+    set_real,
+    setup_experiment,
+    terminate,
+    to_xml,
+)
 from .state import fmu_state_from_bytes, fmu_state_to_bytes, get_fmu_state, set_fmu_state, state_problem
-from .table import (INITIALIZATION, INSTANTIATED, MAX_STATE_BYTES, STATE_FORMAT, STATE_VERSION, STEP_MODE,
-                    TERMINATED, Variable, VariableTable)
+from .table import (
+    INITIALIZATION,
+    INSTANTIATED,
+    MAX_STATE_BYTES,
+    STATE_FORMAT,
+    STATE_VERSION,
+    STEP_MODE,
+    TERMINATED,
+    Variable,
+    VariableTable,
+)
 
 __all__ = ["BASE_UNITS", "INITIALIZATION", "INSTANTIATED", "MAX_STATE_BYTES", "STATE_FORMAT", "STATE_VERSION",
            "STEP_MODE", "TERMINATED", "Variable", "VariableTable", "complete_model_description",

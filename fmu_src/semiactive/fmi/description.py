@@ -6,9 +6,6 @@ from xml.etree.ElementTree import Element, SubElement
 
 from .table import Variable
 
-
-
-
 #: SI base-unit exponents of every unit the FMUs use (FMI 2.0 UnitDefinitions).
 BASE_UNITS = {
     "m": {"m": 1}, "m/s": {"m": 1, "s": -1}, "m/s2": {"m": 1, "s": -2},

@@ -9,9 +9,7 @@ from xml.etree.ElementTree import parse
 
 import numpy as np
 
-
 from .table import MAX_STATE_BYTES, STATE_FORMAT, STATE_VERSION, _pythonfmu_type
-
 
 #: Every field a state of this project has but the ``runtime.*`` ones, with its dtype
 #: kinds (numpy's: U text, i/u integer, f float, b bool). Their shapes are checked where

@@ -3,8 +3,9 @@
 """The paper's comparison (Sec. 4.2, Figs. 16-18): the designs on two roads.
 
 Runs passive ("non control"), hinf_susp and hinf_nosusp, and the simple laws skyhook and
-sh_add they are set against (not in the paper), on the coordinate and the antiphase road of ``scenarios/paper_*.toml`` and writes the figures, ``metrics.md`` and
-``metrics.json``, each atomically and ``metrics.json`` last.
+sh_add they are set against (not in the paper), on the coordinate and the antiphase road
+of ``scenarios/paper_*.toml`` and writes the figures, ``metrics.md`` and ``metrics.json``,
+each atomically and ``metrics.json`` last.
 
 Figures, named by the paper's figure numbers (its captions: Fig. 16 "Time history",
 Fig. 17 "Lissajous figure (Suspension velocity and damping force)", Fig. 18 "PSD values"):
@@ -26,20 +27,21 @@ import math
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure      # no pyplot: PNGs through Agg, no display needed
+from matplotlib.figure import Figure  # no pyplot: PNGs through Agg, no display needed
 from scipy.signal import welch
 
-from harness import runner
-from harness.paths import SCENARIOS_DIR
-from harness.definition.metrics import T_SKIP, finite_metrics, tension_warning, tires_in_tension
-from harness.definition import metrics as catalogue
-from harness.engine.results import NonFiniteError
-from harness.definition.config import ConfigError
-from harness.definition.scenario import Scenario
 from semiactive.designs import LABELS, PAPER_DESIGNS, STYLES
-from harness.structure import scenario_file
 from semiactive.domain import DESIGNS, LAW_DESIGNS
+
+from harness import runner
+from harness.definition import metrics as catalogue
+from harness.definition.config import ConfigError
+from harness.definition.metrics import T_SKIP, finite_metrics, tension_warning, tires_in_tension
+from harness.definition.scenario import Scenario
 from harness.engine.files import atomic_file, output_dir, write_atomic
+from harness.engine.results import NonFiniteError
+from harness.paths import SCENARIOS_DIR
+from harness.structure import scenario_file
 
 log = logging.getLogger(__name__)
 ROADS = ("coordinate", "antiphase")
@@ -431,7 +433,8 @@ def _antiphase_claims(results, rel) -> dict:
                             "Fd1_history_difference_percent": b["plant.F_d1"]},
                  "here": f"RMS difference of the two designs' a_y histories {b['plant.a_y']:.2g} %, "
                          f"of F_d1 {b['plant.F_d1']:.2g} % of passive's RMS",
-                 "rule": f"reproduced if both differences exceed {HISTORY_TOL_PERCENT:g} % of passive, else not reproduced",
+                 "rule": f"reproduced if both differences exceed {HISTORY_TOL_PERCENT:g} % of passive, "
+                         "else not reproduced",
                  "verdict": "reproduced" if min(b.values()) > HISTORY_TOL_PERCENT else "not reproduced"}
 
     # C4: band-mean a_y PSD over the Wd plateau and Wd a_y: both below passive, with < without.
@@ -445,7 +448,8 @@ def _antiphase_claims(results, rel) -> dict:
                  "here": f"band-mean a_y PSD / passive's over the Wd plateau {WD_BAND[0]:g}–{WD_BAND[1]:g} Hz "
                          f"{wd['hinf_susp']:.2f} (with) / {wd['hinf_nosusp']:.2f} (without); Wd a_y "
                          f"{_pct(ay['hinf_susp'])} / {_pct(ay['hinf_nosusp'])}",
-                 "rule": f"reproduced if both are below passive in both measures (the PSD ratio below {REDUCED_RATIO:g}) "
+                 "rule": "reproduced if both are below passive in both measures "
+                         f"(the PSD ratio below {REDUCED_RATIO:g}) "
                          "and the design with the "
                          "suspension model is lower in both; partly reproduced if only the first holds; "
                          "else not reproduced",
@@ -569,7 +573,8 @@ def _markdown(table, found, results, duration, seed, over=None) -> str:
         f"(metrics.json keeps the computed value). Wall time: the whole run, this machine.", "",
         _table(table),
         "## Road holding and the body-fixed lateral sensor", "",
-        f"Not in the paper (docs/model.md §11), after the first {T_SKIP:g} s. Dynamic tire load K_t z_t over the static "
+        f"Not in the paper (docs/model.md §11), after the first {T_SKIP:g} s. Dynamic tire load K_t z_t over the "
+        "static "
         "load (body weight split by l_f, l_r, plus the wheel's), RMS per axle over both wheels' samples; in "
         "tension: total load below zero, where a real tire would leave the road; a_y + g·φ: what a "
         "body-fixed lateral accelerometer at the CoG reads (tilted with the roll), next to Eq. 8's a_y.", "",

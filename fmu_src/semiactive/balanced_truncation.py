@@ -183,7 +183,7 @@ def matrix_design(name: str, cache_dir) -> DiscreteController:
     """A design of ``domain.MATRIX_DESIGNS`` made with this code: a full one synthesised
     through the cache ``cache_dir`` (`semiactive.synthesis.cached_design`), a reduced one
     (`REDUCED`) the `reduced_design` of its full one so made."""
-    from . import synthesis          # build time, as this module
+    from . import synthesis  # build time, as this module
 
     if name in REDUCED:
         return reduced_design(name, synthesis.cached_design(REDUCED[name].full, cache_dir))
