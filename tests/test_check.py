@@ -12,7 +12,7 @@ import pytest
 from lxml import etree
 
 import build_fmu
-from harness.check import check_fmu, main
+from harness.check import check_fmu, inspect_fmu, main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -119,17 +119,11 @@ BROKEN = [
     (continuous_parameter, "combination: 'wheelbase' (line"),
     (continuous_parameter, "causality 'parameter' with variability 'continuous' is not allowed by "
                            "FMI 2.0 section 2.2.7; 'parameter' allows variability fixed, tunable"),
-    (unused_unit, "units: unit 'kg' (line"),
-    (unused_unit, "is defined but no variable or type uses it"),
-    (wrong_base_unit, "has BaseUnit {m=1, s=-2} but its name means {m=1, s=-1}"),
-    (real_without_unit, "units: Real 'fade_in' (line"),
     (parameter_without_start, "start: 'V' (line"),
     (parameter_without_start, "is initial='exact' and must have a start value"),
     (calculated_output_with_start, "has initial='calculated' and must not have a start value"),
     (output_missing_from_initial_unknowns, "InitialUnknowns must list the outputs with initial "
                                            "approx/calculated and the calculatedParameters; missing: z_r3"),
-    (no_description, "descriptions: 'seed' (line"),
-    (no_default_experiment, "default-experiment: there is no DefaultExperiment"),
     (serialize_without_get_state, "capabilities: canSerializeFMUstate is true but "
                                   "canGetAndSetFMUstate is false"),
     (no_execution_tool, "capabilities: the binary calls the Python C API"),
@@ -143,6 +137,27 @@ def test_a_broken_model_description_is_reported(fmu_dir, tmp_path, change, messa
     broken = broken_copy(fmu_dir / "Road.fmu", tmp_path / "Road.fmu", change)
     problems = check_fmu(broken, runtime=False)   # the file only: the binary is unchanged
     assert any(message in p for p in problems), "\n".join(problems)
+
+
+# (change, a fragment of the expected warning): the project's conventions, which FMI 2.0
+# does not ask for: warned about, the FMU still compliant.
+WARNED = [
+    (unused_unit, "units: unit 'kg' (line"),
+    (unused_unit, "is defined but no variable or type uses it"),
+    (wrong_base_unit, "has BaseUnit {m=1, s=-2} but its name means {m=1, s=-1}"),
+    (real_without_unit, "units: Real 'fade_in' (line"),
+    (no_description, "descriptions: 'seed' (line"),
+    (no_default_experiment, "default-experiment: there is no DefaultExperiment (optional in FMI 2.0"),
+]
+
+
+@pytest.mark.parametrize("change, message", WARNED,
+                         ids=[f"{c.__name__}-{i}" for i, (c, _) in enumerate(WARNED)])
+def test_a_missed_convention_is_a_warning(fmu_dir, tmp_path, change, message):
+    broken = broken_copy(fmu_dir / "Road.fmu", tmp_path / "Road.fmu", change)
+    report = inspect_fmu(broken, runtime=False)
+    assert any(message in w for w in report.warnings), "\n".join(report.warnings)
+    assert report.compliant, report.problems
 
 
 def test_fmpy_and_the_schema_are_run(fmu_dir, tmp_path):

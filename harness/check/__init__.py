@@ -1,7 +1,9 @@
-"""FMI 2.0 compliance checker for the project's FMUs and system structure files (a tool
-layer, ``python -m harness.check FMU...`` or ``python -m harness check``): static checks of
-the file (`description`: fmpy's validation, the FMI 2.0 schema, the FMI 2.0 tables in
-`fmi2`, the project's rules in `variables`, `units`, `model_structure`), runtime checks on
+"""FMI 2.0 compliance checker for any FMU (the project's or a user's) and the system
+structure files (a tool layer, ``python -m harness.check FMU...`` or ``python -m harness
+check``): FMI 2.0 violations are problems, the project's conventions (units, descriptions,
+a DefaultExperiment) warnings. Static checks of the file (`description`: fmpy's
+validation, the FMI 2.0 schema, the FMI 2.0 tables in `fmi2`, the rules in `variables`,
+`units`, `model_structure`), runtime checks on
 instances of the engine's `harness.engine.fmu.Slave` (`runtime`) in a child process
 (`process`), the SSP/OSP checks (`structure_files`), one FMU's `Report` (`report`) and the
 command line (`cli`); docs/interoperability.md lists every rule. It may import

@@ -59,10 +59,14 @@ def _print_structure(path) -> bool:
 def _print_fmu(path, args) -> bool:
     """Check and print one FMU; True if it is not compliant."""
     report = inspect_fmu(path, runtime=not args.static_only)
-    verdict = "compliant" if report.compliant else f"{len(report.problems)} problem(s)"
+    verdict = "compliant" if report.compliant else f"not compliant, {len(report.problems)} problem(s)"
+    if report.warnings:
+        verdict += f", {len(report.warnings)} warning(s) on the project's conventions"
     print(f"{path}: {verdict}")
     for problem in report.problems:
         print(f"  problem: {problem}")
+    for warning in report.warnings:
+        print(f"  warning: {warning}")
     for note in report.notes:
         print(f"  note: {note}")
     if args.messages:
@@ -72,7 +76,8 @@ def _print_fmu(path, args) -> bool:
 
 
 def run(args) -> int:
-    """Check the FMUs named by `args` (from `add_arguments`); 0 if all are compliant, else 1."""
+    """Check the FMUs named by `args` (from `add_arguments`); 0 if all are compliant (with
+    warnings or without), else 1."""
     paths = _fmu_paths(args)
     if not paths:
         print(f"no FMU found in {', '.join(map(str, args.paths or [args.fmus]))}", file=sys.stderr)
@@ -93,8 +98,9 @@ def main(argv=None) -> int:
     """``python -m harness.check``: parse `argv` (default: the command line), run; the exit status."""
     parser = argparse.ArgumentParser(prog="python -m harness.check", epilog=EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     description="FMI 2.0 compliance of the project's FMUs: fmpy "
-                                                 "validation, the FMI 2.0 schema, the project's "
-                                                 "rules and a run of each FMU.")
+                                     description="FMI 2.0 compliance of FMUs: fmpy validation, "
+                                                 "the FMI 2.0 schema, the FMI 2.0 rules and a run "
+                                                 "of each FMU (problems: exit status 1), and the "
+                                                 "project's conventions (warnings: exit status 0).")
     add_arguments(parser)
     return run(parser.parse_args(argv))

@@ -3,6 +3,14 @@ InitialUnknowns list the right variables, in ModelVariables order, with valid in
 dependencies."""
 from __future__ import annotations
 
+#: How a pythonfmu 0.7 slave meets the InitialUnknowns rule: pythonfmu writes
+#: ModelStructure/Outputs only, and an output's initial is 'calculated' by default.
+PYTHONFMU_INITIAL_UNKNOWNS = (
+    "pythonfmu 0.7 writes no InitialUnknowns: declare each output initial=Fmi2Initial.exact "
+    "(Real(name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact); pythonfmu then writes "
+    "the attribute's value as its start), or add InitialUnknowns by overriding the slave's to_xml "
+    "(as fmu_src/semiactive/fmi/description.py does)")
+
 
 def _indices(unknown, attribute, n, where, problems) -> list[int] | None:
     """The indices in `unknown`'s `attribute` that lie in 1..n (None if it is absent); the
@@ -121,7 +129,8 @@ def _initial_unknowns(unknowns, variables, problems) -> None:
         problems.append("model-structure: InitialUnknowns must list the outputs with initial "
                         "approx/calculated and the calculatedParameters"
                         + (f"; missing: {', '.join(absent)}" if absent else "")
-                        + (f"; not initial unknowns: {', '.join(extra)}" if extra else ""))
+                        + (f"; not initial unknowns: {', '.join(extra)}" if extra else "")
+                        + (f"; {PYTHONFMU_INITIAL_UNKNOWNS}" if absent else ""))
     if initial != sorted(set(initial)):
         problems.append("model-structure: InitialUnknowns are not in ModelVariables order or "
                         "repeat an index")

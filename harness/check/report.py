@@ -13,13 +13,17 @@ from harness.check.process import RUNTIME_TIMEOUT, runtime_report
 class Report:
     """What `inspect_fmu` found in one FMU.
 
-    ``problems`` break compliance (each starts with its rule name); ``notes`` are for the
-    reader (dimensionless Reals, flags not exercised); ``messages`` are the FMU's own log
-    messages from the runtime checks, as ``"[status] instance: text"``.
+    ``problems`` break FMI 2.0 and compliance (each starts with its rule name);
+    ``warnings`` miss one of the project's conventions (units, descriptions, a
+    DefaultExperiment), each saying how to meet it with pythonfmu 0.7, and leave the FMU
+    compliant; ``notes`` are for the reader (dimensionless Reals, what was exercised and
+    passed, flags not exercised); ``messages`` are the FMU's own log messages from the
+    runtime checks, as ``"[status] instance: text"``.
     """
 
     path: Path
     problems: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
 
@@ -31,7 +35,7 @@ class Report:
 def inspect_fmu(path, runtime: bool = True, timeout: float = RUNTIME_TIMEOUT) -> Report:
     """Every check on one FMU (`runtime=False`: the static checks only)."""
     report = Report(Path(path))
-    report.problems, report.notes = static_problems(path)
+    report.problems, report.warnings, report.notes = static_problems(path)
     if runtime:
         if any(p.startswith(("zip:", "binary:")) for p in report.problems):
             report.notes.append("runtime checks skipped: no loadable linux64 binary")
@@ -44,7 +48,8 @@ def inspect_fmu(path, runtime: bool = True, timeout: float = RUNTIME_TIMEOUT) ->
 
 
 def check_fmu(path, runtime: bool = True) -> list[str]:
-    """The compliance problems of one FMU, each starting with its rule name; [] if compliant.
+    """The compliance problems of one FMU, each starting with its rule name; [] if compliant
+    (warnings, `Report.warnings`, do not count).
 
     Parameters
     ----------

@@ -128,7 +128,7 @@ def _instance_checks(run: _Run) -> None:
     problems += _optional_capabilities(a, md)
     _second_instance_checks(run, a, first)
     if not md.coSimulation.canGetAndSetFMUstate:
-        run.notes.append("canGetAndSetFMUstate is false: fmi2GetFMUstate not called")
+        run.notes.append("not exercised: fmi2GetFMUstate and fmi2SetFMUstate (canGetAndSetFMUstate is false)")
     _reset_checks(run, a, first)
 
     _phase("fmi2Terminate / fmi2FreeInstance")
@@ -242,7 +242,8 @@ def _first_difference(a, b, names) -> str:
 def _step_size_checks(run: _Run, a) -> None:
     """canHandleVariableCommunicationStepSize: steps of h/2 and 2h after the smoke test."""
     if not run.md.coSimulation.canHandleVariableCommunicationStepSize:
-        run.notes.append("canHandleVariableCommunicationStepSize is false: only the default step used")
+        run.notes.append("not exercised: steps of other sizes than the default "
+                         "(canHandleVariableCommunicationStepSize is false)")
         return
     _phase("two steps of different sizes")
     h, t = run.h, run.t0 + SMOKE_STEPS * run.h
@@ -286,7 +287,8 @@ def _second_instance_checks(run: _Run, a, first) -> None:
     cs = run.md.coSimulation
     if cs.canBeInstantiatedOnlyOncePerProcess:
         if cs.canGetAndSetFMUstate:
-            run.notes.append("canGetAndSetFMUstate not exercised: one instance per process only")
+            run.notes.append("not exercised: fmi2GetFMUstate and fmi2SetFMUstate (they are checked "
+                             "on a second instance; canBeInstantiatedOnlyOncePerProcess is true)")
         return
     _phase("a second instance while the first is alive")
     b = run.instance("check_b")
@@ -310,7 +312,7 @@ def _reset_checks(run: _Run, a, first) -> None:
     _phase("fmi2Reset")
     status, _ = a.try_call("reset") if not a.fatal else (0, None)
     if a.fatal:
-        run.notes.append("fmi2Reset not exercised: check_a returned fmi2Fatal before")
+        run.notes.append("not exercised: fmi2Reset (check_a returned fmi2Fatal before)")
     elif status:
         run.problems.append(f"reset: fmi2Reset returned {STATUS[status]}")
     else:
@@ -403,6 +405,7 @@ def _refusal_problems(instance, state, steps, ahead, messages, notes) -> list[st
     is lowered to ok (they stay in the report's messages)."""
     n = len(messages)
     status, junk = instance.try_call("deSerializeFMUstate", NOT_A_STATE)
+    deserialize_status = status
     how = f"fmi2DeSerializeFMUstate returned {STATUS[status]}"
     if status == 0:
         status, _ = instance.try_call("setFMUstate", junk)
@@ -417,9 +420,13 @@ def _refusal_problems(instance, state, steps, ahead, messages, notes) -> list[st
         return [f"capabilities: {len(NOT_A_STATE)} bytes that are no FMU state were accepted: "
                 f"{how} and no error was logged"]
     messages[n:] = [(min(s, 0), m) for s, m in messages[n:]]      # in place: the journal is shared
-    notes.append(f"bytes that are no FMU state are refused ({how}): "
-                 + (logged[0] if logged else "no message"))
     if instance.try_call("setFMUstate", state)[0] or steps() != ahead:
         return ["capabilities: after refusing bytes that are no FMU state, fmi2SetFMUstate of a "
                 "valid state does not repeat the steps taken from it"]
+    # Worded as the pass it is: how the bytes were refused (pythonfmu 0.7 lets fmi2SetFMUstate
+    # return no status but ok, so a refusal by message is as good as it gets).
+    refused = (f"fmi2DeSerializeFMUstate returned {STATUS[deserialize_status]}" if deserialize_status
+               else f"fmi2SetFMUstate returned {STATUS[status]}" if status else "by a logged error")
+    notes.append(f"passed: {len(NOT_A_STATE)} bytes that are no FMU state are refused ({refused}"
+                 + (f": {logged[0]}" if logged else "") + ") and the instance stays usable")
     return []

@@ -1,6 +1,8 @@
-"""The ``units`` rule: each unit's BaseUnit agrees with its name read as SI symbols, every
-unit used is defined and every defined unit is used, and a Real without a unit says in its
-description that it is dimensionless."""
+"""The ``units`` rule. FMI 2.0 itself: every unit a variable or type uses is defined in
+UnitDefinitions, and a displayUnit is one of its unit's (problems). The project's
+conventions (warnings, `units` says how to meet them): each unit's BaseUnit agrees with its
+name read as SI symbols, every defined unit is used, and a Real without a unit says in its
+description, by a whole word, that it is dimensionless."""
 from __future__ import annotations
 
 import math
@@ -21,8 +23,21 @@ UNIT_SYMBOLS = {
     "W": ({"kg": 1, "m": 2, "s": -3}, 1.0), "Pa": ({"kg": 1, "m": -1, "s": -2}, 1.0),
     "bar": ({"kg": 1, "m": -1, "s": -2}, 1e5), "V": ({"kg": 1, "m": 2, "s": -3, "A": -1}, 1.0),
 }
-#: Words by which the description of a Real without a unit declares it dimensionless.
+#: Words by which the description of a Real without a unit declares it dimensionless,
+#: matched as whole words ("acceleration" contains "ratio" and says nothing of the kind).
 DIMENSIONLESS_WORDS = ("dimensionless", "sign", "ratio", "factor", "fraction", "[-]", "[1]")
+#: How a pythonfmu 0.7 slave meets the unit convention: its variables take no unit.
+PYTHONFMU_UNITS = ("pythonfmu 0.7's Real takes no unit and it writes no UnitDefinitions: add them by "
+                   "overriding the slave's to_xml (as fmu_src/semiactive/fmi/description.py does), or "
+                   "say 'dimensionless' in the description (description=...) of a Real that has none")
+
+
+def says_dimensionless(description: str) -> bool:
+    """Whether `description` declares a Real dimensionless: one of `DIMENSIONLESS_WORDS` as
+    a whole word (or the literal "[-]" or "[1]")."""
+    text = description.lower()
+    words = set(re.findall(r"[a-z]+", text))
+    return any(word in words if word.isalpha() else word in text for word in DIMENSIONLESS_WORDS)
 
 
 def parse_unit(name: str):
@@ -52,14 +67,15 @@ def _exponents_text(exponents) -> str:
     return "{" + ", ".join(f"{k}={e}" for k, e in sorted(exponents.items())) + "}" if exponents else "{}"
 
 
-def units(root, variables) -> tuple[list[str], list[str]]:
-    """(problems, notes) of the ``units`` rule; `variables` from `read_variables`."""
-    problems, notes = [], []
+def units(root, variables) -> tuple[list[str], list[str], list[str]]:
+    """(problems, warnings, notes) of the ``units`` rule; `variables` from `read_variables`."""
+    problems, warnings, notes = [], [], []
     defined = {}
+    without = []                    # Reals with no unit whose description does not say why
     definitions = root.find("UnitDefinitions")
     for unit in (definitions.findall("Unit") if definitions is not None else ()):
         defined[unit.get("name")] = unit
-        problems += _base_unit_problems(unit)
+        warnings += _base_unit_problems(unit)
     type_units = {}
     type_definitions = root.find("TypeDefinitions")
     for simple in (type_definitions.findall("SimpleType") if type_definitions is not None else ()):
@@ -80,17 +96,22 @@ def units(root, variables) -> tuple[list[str], list[str]]:
                     d.get("name") for d in defined[unit].findall("DisplayUnit")}:
                 problems.append(f"units: {v.label()} has displayUnit '{v.display_unit}', which "
                                 f"unit '{unit}' does not define")
-        elif any(word in v.description.lower() for word in DIMENSIONLESS_WORDS):
+        elif says_dimensionless(v.description):
             notes.append(f"dimensionless Real (no unit, its description says so): {v.name}")
         else:
-            problems.append(f"units: Real {v.label()} has no unit and its description does not "
-                            f"say it is dimensionless (one of: {', '.join(DIMENSIONLESS_WORDS)}); "
-                            f"give it a unit declared in UnitDefinitions")
+            without.append(v)
+    if without:
+        words = f"(one of the words {', '.join(DIMENSIONLESS_WORDS)})"
+        what = (f"Real {without[0].label()} has no unit and its description does not say it is "
+                f"dimensionless {words}" if len(without) == 1 else
+                f"{len(without)} Reals have no unit and no description saying they are dimensionless "
+                f"{words}: {', '.join(v.label() for v in without)}")
+        warnings.append(f"units: {what}; give each a unit declared in UnitDefinitions; {PYTHONFMU_UNITS}")
     for name, unit in defined.items():
         if name not in used:
-            problems.append(f"units: unit '{name}' (line {unit.sourceline}) is defined but no "
+            warnings.append(f"units: unit '{name}' (line {unit.sourceline}) is defined but no "
                             f"variable or type uses it")
-    return problems, notes
+    return problems, warnings, notes
 
 
 def _base_unit_problems(unit) -> list[str]:

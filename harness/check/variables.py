@@ -1,6 +1,7 @@
 """The ScalarVariables of a model description and their rules: ``names``,
-``value-references``, ``descriptions``, ``combination`` (FMI 2.0 section 2.2.7) and
-``start``. Each function returns problems, each starting with its rule name."""
+``value-references``, ``combination`` (FMI 2.0 section 2.2.7) and ``start`` (FMI 2.0:
+problems) and ``descriptions`` (the project's convention: warnings). Each function returns
+its messages, each starting with its rule name."""
 from __future__ import annotations
 
 import math
@@ -83,12 +84,18 @@ def names_and_references(variables) -> list[str]:
 
 
 def descriptions(root, variables) -> list[str]:
-    """Every variable and the model have a description."""
-    problems = [f"descriptions: {v.label()} has no description" for v in variables
-                if not v.description.strip()]
+    """The project's convention (warnings): every variable and the model have a description."""
+    missing = [v for v in variables if not v.description.strip()]
+    warnings = []
+    how = ("with pythonfmu 0.7 pass description=... to each variable (Real(name, description=...)) "
+           "and set the slave class's description attribute")
+    if missing:
+        what = (f"{missing[0].label()} has no description" if len(missing) == 1 else
+                f"{len(missing)} variables have no description: {', '.join(v.label() for v in missing)}")
+        warnings.append(f"descriptions: {what}; {how}")
     if not (root.get("description") or "").strip():
-        problems.append("descriptions: fmiModelDescription has no description")
-    return problems
+        warnings.append(f"descriptions: fmiModelDescription has no description; {how}")
+    return warnings
 
 
 def _start_value_error(v: Var) -> str | None:
