@@ -30,7 +30,7 @@ def _damper(name: str, description: str) -> Variable:
 VARIABLES = (
     Variable("design", "parameter", "passive", "",
              f"controller: {', '.join(DESIGNS)} (passive = constant C_f front, C_r rear; "
-             "skyhook, sh_add: the simple laws of docs/controller.md)"),
+             "skyhook, sh_add: the simple laws of docs/controller.md)", allowed=tuple(DESIGNS)),
     _damper("C_f", "passive front damping; the H-infinity force adds to it"),
     _damper("C_r", "passive rear damping; the H-infinity force adds to it"),
     _damper("c_min", "lowest damping coefficient commanded"),

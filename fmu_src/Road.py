@@ -16,8 +16,10 @@ WHEELBASE = PlantParams().vehicle.wheelbase
 
 VARIABLES = (
     Variable("V", "parameter", DEFAULT_SPEED, "m/s", "forward speed", min=SPEED_RANGE[0], max=SPEED_RANGE[1]),
-    Variable("road_class", "parameter", "C", "", f"ISO 8608 road class, one of {', '.join(ROAD_CLASSES)}"),
-    Variable("phase", "parameter", "coordinate", "", f"right track relative to left: {' or '.join(PHASES)}"),
+    Variable("road_class", "parameter", "C", "", f"ISO 8608 road class, one of {', '.join(ROAD_CLASSES)}",
+             allowed=ROAD_CLASSES),
+    Variable("phase", "parameter", "coordinate", "", f"right track relative to left: {' or '.join(PHASES)}",
+             allowed=PHASES),
     Variable("seed", "parameter", 1, "",
              "seed of the random phases (and amplitudes); the same seed gives the same road",
              min=SEED_RANGE[0], max=SEED_RANGE[1]),
@@ -30,7 +32,7 @@ VARIABLES = (
     # Last, so that the variables before it keep their value references.
     Variable("amplitudes", "parameter", "fixed", "",
              f"ISO 8608 line amplitudes, one of {', '.join(AMPLITUDES)}: fixed (exact, only the phases random) "
-             "or random (Rayleigh with the same mean square: a Gaussian road)"),
+             "or random (Rayleigh with the same mean square: a Gaussian road)", allowed=AMPLITUDES),
 )
 
 

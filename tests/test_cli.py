@@ -1,6 +1,7 @@
 """The command line's messages and help (harness/__main__.py): each subcommand's own
 examples, each problem printed once and as it is, the FMU directory named, no empty output
 folder after a failure; and the documented defaults and host behaviour."""
+import json
 import re
 import subprocess
 import sys
@@ -49,9 +50,9 @@ def test_a_bad_parameter_is_printed_once_with_the_status_the_fmu_returned(fmu_di
                           timeout=300)
     assert done.returncode == 1
     assert done.stderr.count("M_b = 1e-300 is not allowed: a finite number in [50, 100000] kg") == 1, done.stderr
-    assert ("plant: fmi2ExitInitializationMode at t = 0 s returned ok but the FMU logged 1 error:\n"
-            "  [error] M_b = 1e-300 is not allowed") in done.stderr, done.stderr
-    assert "returned error" not in done.stderr and "WARNING" not in done.stderr
+    assert ("plant: fmi2SetReal (M_b) at t = 0 s returned error\n"         # refused by the setter
+            "  [error] fmi2SetReal: M_b = 1e-300 is not allowed") in done.stderr, done.stderr
+    assert "WARNING" not in done.stderr
 
 
 # -- 4. The FMU directory, resolved against the current folder -------------------------------
@@ -115,18 +116,32 @@ def test_the_documented_v_eps_default_is_the_fmus():
 
 
 FMPY_PROBE = """
-import sys, fmpy
-result = fmpy.simulate_fmu(sys.argv[1], start_values={"V": 0.0}, stop_time=0.1)
-print("times", result["time"].tolist())
+import json, sys, fmpy
+from fmpy.fmi1 import FMICallException
+try:
+    result = fmpy.simulate_fmu(sys.argv[1], start_values=json.loads(sys.argv[2]), stop_time=0.1)
+    print("times", result["time"].tolist())
+except FMICallException as error:
+    print("raised", error)
 """
 
 
 def test_fmpy_with_logging_off_prints_the_error_as_documented(fmu_dir):
-    """docs/fmus.md, "Bad input": what a user of fmpy's simulate_fmu sees (debug_logging off)."""
-    done = subprocess.run([sys.executable, "-c", FMPY_PROBE, str(fmu_dir / "VehiclePlant.fmu")],
-                          capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0, done.stderr              # fmpy raises nothing
-    seen = "[ERROR] V = 0.0 is not allowed: a finite number in [0.5, 100] m/s"
-    assert seen in done.stdout and "times [0.0, 0.0]" in done.stdout, done.stdout   # two rows, both at t = 0
+    """docs/fmus.md, "Bad input": what a user of fmpy's simulate_fmu sees (debug_logging off):
+    a value outside its range raises at the setter; a pair refused at initialization only
+    prints the error, and the result has 2 rows."""
+    def probe(values):
+        done = subprocess.run([sys.executable, "-c", FMPY_PROBE, str(fmu_dir / "VehiclePlant.fmu"),
+                               json.dumps(values)], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    out = probe({"V": 0.0})
+    seen = "[ERROR] fmi2SetReal: V = 0.0 is not allowed: a finite number in [0.5, 100] m/s"
+    assert seen in out and "raised fmi2SetReal failed with status 3 (error)" in out, out
+    out = probe({"c_min": 5000.0, "c_max": 1000.0})
+    seen_pair = "[ERROR] c_min = 5000.0 > c_max = 1000.0: need c_min <= c_max"
+    assert seen_pair in out and "times [0.0, 0.0]" in out, out       # two rows, both at t = 0
     doc = (ROOT / "docs" / "fmus.md").read_text()
+    assert seen in doc and seen_pair in doc
     assert seen in doc and "debug_logging=False" in doc and "logger=" in doc

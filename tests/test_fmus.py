@@ -5,6 +5,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+from fmpy.fmi1 import FMICallException
 from fmpy.validation import validate_fmu
 
 from harness.engine.fmu import FmuError, Slave
@@ -114,34 +115,49 @@ def test_plant_refuses_a_non_finite_input(fmu_dir, value):
         plant.close()                       # terminate and free still work
 
 
+#: (FMU, parameters, a fragment of the message, the call that refuses them): a value outside
+#: its variable's declared min/max, or a String not among its values, is refused by its
+#: setter (fmi2Error, docs/fmus.md "Bad input"); what depends on two parameters at
+#: initialization.
 BAD_PARAMETERS = [
-    ("VehiclePlant", {"V": 0.0}, "V = 0.0"),
-    ("VehiclePlant", {"V": -16.7}, "V = -16.7"),
-    ("VehiclePlant", {"c_min": 5000.0, "c_max": 1000.0}, "c_min = 5000.0 > c_max = 1000.0"),
-    ("VehiclePlant", {"C_f": -100.0}, "C_f = -100.0"),
-    ("VehiclePlant", {"M_b": math.nan}, "M_b = nan"),
-    ("Road", {"road_class": "Z"}, "road_class='Z'"),
-    ("Road", {"phase": "sideways"}, "phase='sideways'"),
-    ("Road", {"V": 0.0}, "V = 0.0 is not allowed: a finite number in [0.5, 100] m/s"),
+    ("VehiclePlant", {"V": 0.0}, "V = 0.0", "set"),
+    ("VehiclePlant", {"V": -16.7}, "V = -16.7", "set"),
+    ("VehiclePlant", {"c_min": 5000.0, "c_max": 1000.0}, "c_min = 5000.0 > c_max = 1000.0", "initialization"),
+    ("VehiclePlant", {"C_f": -100.0}, "C_f = -100.0", "set"),
+    ("VehiclePlant", {"M_b": math.nan}, "M_b = nan", "set"),
+    ("Road", {"road_class": "Z"}, "road_class = 'Z' is not allowed: one of A, B, C, D, E, F, G, H", "set"),
+    ("Road", {"phase": "sideways"}, "phase = 'sideways' is not allowed: one of coordinate, antiphase", "set"),
+    ("HinfController", {"design": "lqr"}, "design = 'lqr' is not allowed: one of passive, hinf_susp", "set"),
+    ("HinfController", {"c_min": 5000.0, "c_max": 1000.0}, "c_min = 5000.0 > c_max = 1000.0", "initialization"),
+    ("Road", {"V": 0.0}, "V = 0.0 is not allowed: a finite number in [0.5, 100] m/s", "set"),
     # Accepted by a sign check once, and then NaN at the first step: plausibility ranges.
-    ("VehiclePlant", {"M_b": 1e-300}, "M_b = 1e-300 is not allowed: a finite number in [50, 100000] kg"),
-    ("VehiclePlant", {"f_cut": 1e300}, "f_cut = 1e+300 is not allowed: a finite number in [0.01, 1000] Hz"),
-    ("HinfController", {"v_eps": 1e-300}, "v_eps = 1e-300 is not allowed: a finite number in [0.0001, 10] m/s"),
-    ("Road", {"seed": -1}, "seed = -1 is not allowed: a finite number in [0, 2.14748e+09]"),
+    ("VehiclePlant", {"M_b": 1e-300}, "M_b = 1e-300 is not allowed: a finite number in [50, 100000] kg", "set"),
+    ("VehiclePlant", {"f_cut": 1e300}, "f_cut = 1e+300 is not allowed: a finite number in [0.01, 1000] Hz", "set"),
+    ("HinfController", {"v_eps": 1e-300}, "v_eps = 1e-300 is not allowed: a finite number in [0.0001, 10] m/s",
+     "set"),
+    ("Road", {"seed": -1}, "seed = -1 is not allowed: a finite number in [0, 2.14748e+09]", "set"),
 ]
 
 
-@pytest.mark.parametrize("name, params, message", BAD_PARAMETERS)
-def test_bad_parameters_are_refused_at_initialization(fmu_dir, name, params, message):
+@pytest.mark.parametrize("name, params, message, refused_by", BAD_PARAMETERS)
+def test_bad_parameters_are_refused(fmu_dir, name, params, message, refused_by):
     slave = Slave(fmu_dir / f"{name}.fmu", "bad")
     try:
         slave.instantiate()
-        slave.set_start_values(params)
-        slave.enter_initialization()
-        with pytest.raises(FmuError) as error:
-            slave.exit_initialization()
+        if refused_by == "set":
+            with pytest.raises(FmuError) as error:
+                slave.set_start_values(params)
+            assert error.value.status == 3                       # fmi2Error, from the setter
+        else:
+            slave.set_start_values(params)
+            slave.enter_initialization()
+            with pytest.raises(FmuError) as error:
+                slave.exit_initialization()
         assert any(message in m and "[error]" in m for m in error.value.messages), error.value.messages
         # The refused instance steps no further (docs/fmus.md) but can be terminated and freed.
+        if refused_by == "set":
+            slave.enter_initialization()
+            slave.exit_initialization()
         with pytest.raises(FmuError) as step_error:
             slave.do_step(0.0, DT)
         assert step_error.value.status == 2 and message in step_error.value.messages[0]
@@ -254,7 +270,9 @@ def test_controller_refuses_a_step_that_is_no_multiple_of_1_ms(fmu_dir):
 
 def test_parameters_cannot_change_after_initialization(fmu_dir):
     with started(fmu_dir, "VehiclePlant") as plant:
-        plant.fmu.setReal(plant.vr("V"), [99.0])
+        with pytest.raises(FMICallException) as error:
+            plant.fmu.setReal(plant.vr("V"), [99.0])
+        assert error.value.status == 3                  # fmi2Error from the setter (the loader's)
         assert any("V is a fixed parameter" in m for m in plant.messages)
         with pytest.raises(FmuError):           # a misuse refuses the instance (docs/fmus.md)
             plant.do_step(0.0, DT)
@@ -350,7 +368,7 @@ def test_the_skyhook_example_of_the_docs_runs_and_is_the_python_model(fmu_dir):
 def test_the_pitfalls_the_docs_example_guards_against(fmu_dir):
     """docs/fmus.md's list, with fmpy's FMU2Slave: a step that does not continue the last
     is fmi2Discard (FMICallException, status 2), logged, the state unchanged, the right
-    step then runs; a parameter set after initialization returns fmi2OK with an error
+    step then runs; a parameter set after initialization returns fmi2Error with an error
     message, and then every step is refused; with loggingOn=False errors still arrive."""
     from fmpy.fmi1 import FMICallException
     example = _docs_example()
@@ -369,7 +387,9 @@ def test_the_pitfalls_the_docs_example_guards_against(fmu_dir):
         assert plant.getReal([vr["c_1"]]) == before
         plant.doStep(DT, DT)
         seen = len(log)
-        plant.setReal([vr["V"]], [20.0])                    # returns: fmi2OK
+        with pytest.raises(FMICallException) as error:
+            plant.setReal([vr["V"]], [20.0])
+        assert error.value.status == 3                      # fmi2Error, from the setter
         with pytest.raises(RuntimeError, match="V is a fixed parameter"):
             example["fail_on_logged_errors"](seen, "set V")
         with pytest.raises(FMICallException) as error:
@@ -390,9 +410,9 @@ def test_the_pitfalls_the_docs_example_guards_against(fmu_dir):
         quiet.instantiate(callbacks=example["callbacks"], loggingOn=False)
         quiet.setupExperiment(startTime=0.0)
         seen = len(log)
-        quiet.setReal([vr["V"]], [0.0])
-        quiet.enterInitializationMode()
-        quiet.exitInitializationMode()
+        with pytest.raises(FMICallException) as error:
+            quiet.setReal([vr["V"]], [0.0])                 # refused by the setter: fmi2Error
+        assert error.value.status == 3
         assert any(name == "quiet" and s == 3 and "V = 0.0 is not allowed" in m for name, s, m in log[seen:]), log
     finally:
         quiet.terminate()

@@ -6,7 +6,8 @@ fmi2FreeInstance the next fmi2Instantiate of the same FMU in that process may se
 the FMU's binary as any host would call it, with ``loggingOn = false`` (fmpy's default):
 
 - every call of the case returns fmi2OK, fmi2Warning or fmi2Discard (the strongest
-  non-fatal status pythonfmu lets a slave give) -- never fmi2Error or fmi2Fatal;
+  non-fatal status pythonfmu lets a slave give) -- never fmi2Fatal, and fmi2Error only
+  from a setter that refused its value (the loader's, docs/fmus.md "Bad input");
 - a misuse logs at least one error message naming the call or the variable, and it
   reaches the host's logger although logging is off;
 - a misused instance refuses its later steps (fmi2Discard) until fmi2Reset;
@@ -42,7 +43,7 @@ for v in md.modelVariables:
 inputs = [v.valueReference for v in md.modelVariables if v.causality == "input"]
 outputs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
 reals = [v for v in md.modelVariables if v.type == "Real" and v.causality == "parameter"]
-messages, statuses = [], []
+messages, statuses, error_calls = [], [], []
 
 def on_log(env, name, status, category, message):
     messages.append((status, message.decode(errors="replace")))
@@ -66,6 +67,8 @@ def call(f, *args):
         return result
     except FMICallException as e:
         statuses.append(e.status)
+        if e.status >= 3:
+            error_calls.append(f.__name__)
         return None
 
 def init(fmu, start=0.0):
@@ -164,7 +167,8 @@ fresh_statuses = statuses[n:]
 fresh_outputs = call(fresh.getReal, outputs)
 call(fresh.terminate)
 fresh.freeInstance()
-print(json.dumps({"statuses": statuses, "errors": errors, "refused_after": refused_after,
+print(json.dumps({"statuses": statuses, "error_calls": error_calls, "errors": errors,
+                  "refused_after": refused_after,
                   "fresh_ok": fresh_statuses == [0] * len(fresh_statuses),
                   "fresh_finite": all(math.isfinite(x) for x in fresh_outputs)}))
 """
@@ -190,7 +194,9 @@ def test_misuse_is_refused_with_a_message_never_fatal(fmu_dir, model, case):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, f"child exited {done.returncode}:\n{done.stderr[-3000:]}"
     out = json.loads(done.stdout.strip().splitlines()[-1])
-    assert max(out["statuses"]) <= 2, f"a call returned fmi2Error or fmi2Fatal: {out['statuses']}"
+    assert max(out["statuses"]) <= 3, f"a call returned fmi2Fatal: {out['statuses']}"
+    assert set(out["error_calls"]) <= {"setReal", "setInteger", "setBoolean", "setString"}, \
+        f"fmi2Error from a call other than a setter: {out['error_calls']}"
     assert out["fresh_ok"] and out["fresh_finite"], "a fresh instance in the same process did not work"
     if case in ACCEPTED.get(model, ()):
         assert not out["errors"], out["errors"]

@@ -221,7 +221,7 @@ def test_fmu_error_mid_run_names_fmu_call_and_time_and_frees_all(fmu_dir, closed
 def test_bad_parameter_from_the_command_line(fmu_dir, tmp_path, caplog, closed):
     argv = ["run", "--duration", "1.5", "--fmus", str(fmu_dir), "--out", str(tmp_path)]
     assert main([*argv, "--set", "plant.M_b=nan"]) == 1
-    assert "plant: fmi2ExitInitializationMode at t = 0 s returned ok but the FMU logged 1 error:" in caplog.text
+    assert "plant: fmi2SetReal (M_b) at t = 0 s returned error" in caplog.text     # refused by the setter
     assert "M_b = nan is not allowed: " in caplog.text      # the FMU's message; its range wording is the FMU's
     assert "plant" in closed and not (tmp_path / "metrics.json").exists()
     assert main(argv) == 0
@@ -265,7 +265,7 @@ def test_the_road_fmu_s_random_amplitudes_are_the_python_road_s(fmu_dir):
     assert r["road.z_r1"].tolist() == expected                       # same code, same doubles
     fixed = RoadInput(RoadProfile.iso8608("D", seed=3), 16.7, 2.8)
     assert not np.allclose(expected, [fixed.heights(k * h)[0] for k in range(n + 1)])
-    with pytest.raises(FmuError, match=r"amplitudes='rayleigh' is invalid; allowed: fixed, random"):
+    with pytest.raises(FmuError, match=r"amplitudes = 'rayleigh' is not allowed: one of fixed, random"):
         simulate(load_system("road_plant"), fmu_dir, 0.01, parameters={"road": {"amplitudes": "rayleigh"}})
 
 

@@ -86,7 +86,7 @@ def test_a_percent_in_a_value_reaches_the_c_hosts_logger_as_text(probe, road, ca
     rc, lines = run_probe(probe, unzip, guid, case, f"{vrs['road_class']}={PERCENT}")
     assert rc == 0, lines
     errors = logs(lines, "error")
-    assert any(f"road_class='{PERCENT}' is invalid" in e for e in errors), lines
+    assert any(f"road_class = '{PERCENT}' is not allowed" in e for e in errors), lines
     assert lines[-1] == "done"
 
 
@@ -109,7 +109,10 @@ else:
     fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="Road", instanceName="road")
     fmu.instantiate(loggingOn=True)
     vr = next(v.valueReference for v in md.modelVariables if v.name == "road_class")
-    fmu.setString([vr], [value])
+    try:
+        fmu.setString([vr], [value])    # refused: fmi2Error (docs/fmus.md, "Bad input")
+    except Exception:
+        pass
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
@@ -126,7 +129,7 @@ def test_a_percent_in_a_value_reaches_fmpys_logger_as_text(fmu_dir, how):
     assert done.returncode == 0, (done.returncode, done.stderr[-3000:])
     messages = [line for line in done.stdout.splitlines() if line.startswith("[")]
     # Exactly the value, once: neither formatted (stack words) nor escaped twice ('%%').
-    assert any(f"road_class='{PERCENT}' is invalid" in m for m in messages), messages
+    assert any(f"road_class = '{PERCENT}' is not allowed" in m for m in messages), messages
     assert not any("%%" in m for m in messages), messages
     assert done.stdout.splitlines()[-1] == "done"
 

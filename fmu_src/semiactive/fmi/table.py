@@ -23,7 +23,10 @@ class Variable:
     ``depends_on`` lists the inputs an output depends on directly (FMI ModelStructure);
     empty means it depends on the state only (no direct feedthrough). ``min`` and
     ``max`` (Real and Integer parameters, both or neither) are the allowed range:
-    declared in the model description and enforced at exitInitializationMode.
+    declared in the model description and enforced by the setter (a value outside is
+    not set, `VariableTable.set`) and again at exitInitializationMode. ``allowed`` (String
+    parameters) are its values, refused by the setter otherwise; FMI 2.0 cannot declare
+    them in the model description, so the description should list them.
     """
 
     name: str
@@ -34,6 +37,7 @@ class Variable:
     depends_on: tuple[str, ...] = ()
     min: float | None = None
     max: float | None = None
+    allowed: tuple[str, ...] = ()
 
 
 _TYPES = ((bool, Boolean), (int, Integer), (float, Real), (str, String))   # bool before int
@@ -250,7 +254,8 @@ class VariableTable:
         return f"value references {', '.join(wrong)} are not {kind.capitalize()} variables" if wrong else ""
 
     def set(self, vr: int, value) -> None:
-        """Set one variable, by the FMI rules of its causality and the instance's mode."""
+        """Set one variable, by the FMI rules of its causality and the instance's mode and
+        its own (``min``/``max``, ``allowed``): a value they refuse is a misuse, not stored."""
         var = self.variables[vr]
         if var.causality == "output":
             return self.misuse("fmi2Set", f"{var.name} is an output and cannot be set; value {value!r} ignored")
@@ -259,6 +264,14 @@ class VariableTable:
                                           f"initialization; value {value!r} ignored")
         if value is None:                       # a NULL fmi2String
             return self.misuse("fmi2SetString", f"{var.name} was given a NULL string")
+        # A value the variable's own rule refuses is refused here, where the host sees it
+        # (fmi2Error through the loader), not first at initialization.
+        problem = (range_problem(var.name, value, var.min, var.max, var.unit) if var.min is not None
+                   else f"{var.name} = {value!r} is not allowed: one of {', '.join(var.allowed)}"
+                   if var.allowed and value not in var.allowed else "")
+        if problem:
+            return self.misuse(f"fmi2Set{self.kind_of[vr].capitalize()}",
+                               f"{problem}; the value is not set ({var.name} keeps {self.values[vr]!r})")
         self.values[vr] = value
         self.stale = self.stale or var.causality == "parameter"
 
