@@ -86,7 +86,7 @@ def test_the_initial_unknowns_problem_is_said_once_with_the_way_to_fix_it(user_f
 
 
 def test_accelerations_are_not_dimensionless(user_fmu):
-    from harness.check.units import says_dimensionless      # here: the other tests run without it
+    from harness.check.units import says_dimensionless  # here: the other tests run without it
 
     report = inspect_fmu(user_fmu, runtime=False)
     assert not any("acc_" in n for n in report.notes), report.notes

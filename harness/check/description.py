@@ -16,7 +16,6 @@ from harness.check.model_structure import model_structure
 from harness.check.units import units
 from harness.check.variables import combinations_and_starts, descriptions, names_and_references, read_variables
 
-
 #: How a pythonfmu 0.7 slave declares its DefaultExperiment.
 PYTHONFMU_EXPERIMENT = ("with pythonfmu 0.7 give the slave class default_experiment = "
                         "DefaultExperiment(start_time=0.0, stop_time=10.0, step_size=1e-3) "

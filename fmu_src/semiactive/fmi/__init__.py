@@ -16,19 +16,19 @@ complete ModelStructure (Outputs with their dependencies, InitialUnknowns).
 
 Errors (docs/fmus.md, "Bad input"): pythonfmu 0.7 reports every Python exception as
 fmi2Fatal, after which the host may only free the instance, and the next instantiation
-of the same FMU in that process may crash. So no entry point here lets an exception
-out, whatever the call order or the values. A misuse -- an unknown value reference, a
-variable of another type, a call in the wrong mode, a non-finite time, a fixed
-parameter set after initialization, a value outside its variable's min/max or allowed
-values -- is logged with status fmi2Error (the call itself returns fmi2OK: the only
-non-OK status pythonfmu lets Python return is fmi2Discard from fmi2DoStep; the Linux
-loader turns a setter that logged an error into fmi2Error) and refuses the instance:
-every later fmi2DoStep returns fmi2Discard with the reason, until fmi2Reset (pythonfmu
-then makes a new instance) or a valid fmi2SetFMUstate. A refused value is not stored.
-Bad parameters that only their set can show (c_min > c_max), found at
-exitInitializationMode, refuse the instance the same way. A step that cannot be taken as asked (a non-finite input, a step size
-the FMU cannot take, a time that does not continue the last step) is refused alone
-with fmi2Discard, the state unchanged; a step whose outputs would not be finite is
+of the same FMU in that process may crash. So no entry point here lets an exception out,
+whatever the call order or the values. A misuse -- an unknown value reference, a
+variable of another type, a call in the wrong mode, a non-finite time, a fixed parameter
+set after initialization, a value outside its variable's min/max or allowed values -- is
+logged with status fmi2Error (the call itself returns fmi2OK: the only non-OK status
+pythonfmu lets Python return is fmi2Discard from fmi2DoStep; the Linux loader turns a
+setter that logged an error into fmi2Error) and refuses the instance: every later
+fmi2DoStep returns fmi2Discard with the reason, until fmi2Reset (pythonfmu then makes a
+new instance) or a valid fmi2SetFMUstate. A refused value is not stored. Bad parameters
+that only their set can show (c_min > c_max), found at exitInitializationMode, refuse
+the instance the same way. A step that cannot be taken as asked (a non-finite input, a
+step size the FMU cannot take, a time that does not continue the last step) is refused
+alone with fmi2Discard, the state unchanged; a step whose outputs would not be finite is
 refused and refuses the instance (its state is lost). Error messages reach the host's
 logger even when it instantiated with loggingOn = false (`_HostLogger`), as the FMI
 Reference FMUs log errors at every logging level.
