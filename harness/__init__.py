@@ -6,7 +6,8 @@ that no import cycle exists, counting imports inside functions):
 1. ``harness.__main__`` -- the command line; each subcommand imports what it uses only.
 2. Tools: ``harness.check`` (FMI compliance), ``harness.studies`` (the paper's studies on
    Dask), ``harness.design_report`` (the comparison of the designs), ``harness.bench`` (the
-   co-simulation against the monolithic loop), ``harness.build`` (the FMUs' builder).
+   co-simulation against the monolithic loop), ``harness.build`` (the FMUs' builder),
+   ``harness.api`` (the Python API) and ``harness.plot`` (``harness plot``'s figure).
 3. ``harness.runner`` -- runs a scenario: the co-simulation, its monolithic reference,
    the output files.
 4. ``harness.structure`` -- system structure files (SSP 1.0, OSP) written and read back.

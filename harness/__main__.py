@@ -1,4 +1,4 @@
-"""Command line of the harness: ``python -m harness {build,run,compare,bench,check,study}``
+"""Command line of the harness: ``python -m harness {build,run,compare,bench,check,study,plot}``
 (the console script ``semiactive``).
 
 A lean start: only the subcommand that runs has its arguments defined and its modules
@@ -66,6 +66,11 @@ examples:
   python -m harness study damping --out results/damping --quick
   python -m harness study comparison --out results/comparison --workers 4
   python -m harness study throughput --out /tmp/throughput --doc docs/performance.md
+""",
+    "plot": """\
+examples:
+  python -m harness plot results/antiphase                  (a_z, a_y, phi -> results/antiphase/signals.png)
+  python -m harness plot /tmp/run plant.F_d1 v_s1 --out /tmp/damper.png
 """,
 }
 
@@ -227,6 +232,13 @@ def _study(args) -> int:
         return studies.run(args)
 
 
+def _plot(args) -> int:
+    from harness import api
+
+    print(api.plot(args.run_dir, args.signals, args.out))
+    return 0
+
+
 def _fmus(q) -> None:
     q.add_argument("--fmus", type=Path, default=DEFAULT_FMUS, metavar="DIR",
                    help=f"directory with the FMUs (default: {DEFAULT_FMUS})")
@@ -304,6 +316,15 @@ def _study_arguments(study) -> None:
     study.set_defaults(func=_study)
 
 
+def _plot_arguments(plot) -> None:
+    plot.add_argument("run_dir", type=Path, metavar="RUN_DIR", help="a run's output folder (run --out DIR)")
+    plot.add_argument("signals", nargs="*", metavar="SIGNAL",
+                      help="recorded variables of its timeseries.csv, plant.a_z or a_z (default: the ride "
+                           "metrics' signals plant.a_z, plant.a_y, plant.phi)")
+    plot.add_argument("--out", type=Path, metavar="FILE.png", help="the PNG (default: RUN_DIR/signals.png)")
+    plot.set_defaults(func=_plot)
+
+
 #: The subcommands: their one-line help and the function that defines their arguments
 #: (called only for the subcommand given, so only its modules are imported).
 COMMANDS = {
@@ -315,6 +336,7 @@ COMMANDS = {
     "study": ("a study (frequency-response, damping, kw2, comparison, figures, robustness, ablation, reduction, "
               "baselines) on Dask, resumable",
               _study_arguments),
+    "plot": ("draw one run's signals (time history and PSD) to a PNG", _plot_arguments),
 }
 
 

@@ -22,6 +22,7 @@ SOURCES = {"harness": ROOT / "harness", "semiactive": ROOT / "fmu_src" / "semiac
 LAYERS = {
     "harness.__main__": 7,
     "harness.check": 6, "harness.studies": 6, "harness.design_report": 6, "harness.bench": 6, "harness.build": 6,
+    "harness.api": 6, "harness.plot": 6,
     "harness.runner": 5,
     "harness.structure": 4,
     "harness.definition": 3,
