@@ -146,7 +146,7 @@ def _check_fmus_exist(system: System, directory, source: str) -> None:
     where = f"in {Path(directory).resolve()} (--fmus)"
     if source.endswith(".toml"):                # a system file of the user's
         where = f"beside {source} or {where}"
-    hint = ("; build the project's FMUs with python build_fmu.py --out DIR and give DIR as --fmus"
+    hint = ("; build the project's FMUs with semiactive build --out DIR and give DIR as --fmus"
             if any(c.fmu in PAPER_FMUS.values() for c in missing) else "")
     raise FileNotFoundError(f"system {system.name}: " + "; ".join(f"component {c.name}: no {c.fmu} {where}"
                                                                for c in missing) + hint)
@@ -192,7 +192,7 @@ def fmu_start_values(scenario: Scenario, fmu_dir) -> dict[str, dict]:
         else:
             raise FileNotFoundError(f"component {component}: no {PAPER_FMUS[component]} in {Path(fmu_dir).resolve()} "
                                     "(--fmus), whose start values the reference takes; build the project's FMUs "
-                                    "with python build_fmu.py --out DIR")
+                                    "with semiactive build --out DIR")
         own = {name: _START_AS[v.type](v.start) for name, v in variables.items()
                if v.causality == "parameter" and v.start is not None}
         own.update((name, _SET_AS[variables[name].type](value) if name in variables else value)

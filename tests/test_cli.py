@@ -66,7 +66,7 @@ def test_a_missing_fmu_directory_is_named_absolute(tmp_path, monkeypatch, caplog
     looked_for = tmp_path / "build" / "fmus"
     assert (f"FMU directory {looked_for} (--fmus build/fmus, relative to the current folder {tmp_path}) "
             f"not found") in caplog.text, caplog.text
-    assert "--fmus DIR" in caplog.text and "python build_fmu.py --out DIR" in caplog.text
+    assert "--fmus DIR" in caplog.text and "semiactive build --out DIR" in caplog.text
     assert "make fmus" in caplog.text and "(build it:" not in caplog.text
     assert not (tmp_path / "out").exists()
 

@@ -158,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
         raise SystemExit("--workers is for the local cluster; a --scheduler cluster has its own workers")
     missing = [n for n in _NEEDED.get(args.name, ("Road.fmu", "VehiclePlant.fmu")) if not (args.fmus / n).is_file()]
     if missing and not args.scheduler:
-        raise SystemExit(f"{', '.join(missing)} not in {args.fmus}: build with `python build_fmu.py --out {args.fmus}`")
+        raise SystemExit(f"{', '.join(missing)} not in {args.fmus}: build with `semiactive build --out {args.fmus}`")
     if args.name == "throughput":
         given = {_dest(flag): default if getattr(args, _dest(flag)) is None else getattr(args, _dest(flag))
                  for flag, (_, default, _) in THROUGHPUT_OPTIONS.items()}
