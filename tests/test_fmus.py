@@ -48,7 +48,7 @@ def test_outputs_in_initialization_mode_are_those_of_the_current_parameters(fmu_
     t0 = 5.0
     first, second = initial("Road", ({"seed": 1}, {"seed": 2}), ["z_r1", "z_r3"], t0)
     for seed, heights in ((1, first), (2, second)):
-        road = RoadInput(RoadProfile.iso8608("C", seed=seed), 16.7)
+        road = RoadInput(RoadProfile.iso8608("C", seed=seed), 16.7, PlantParams().vehicle.wheelbase)
         assert heights == [road.heights(t0)[0], road.heights(t0)[2]] and heights[0] != 0.0
 
 
@@ -93,7 +93,7 @@ def test_plant_fmu_equals_the_python_model(fmu_dir):
 
 
 def test_road_fmu_equals_the_python_road(fmu_dir):
-    road = RoadInput(RoadProfile.iso8608("D", seed=5), 25.0, 2.8, "antiphase")
+    road = RoadInput(RoadProfile.iso8608("D", seed=5), 25.0, PlantParams().vehicle.wheelbase, "antiphase")
     params = {"V": 25.0, "road_class": "D", "seed": 5, "phase": "antiphase"}
     with started(fmu_dir, "Road", params) as fmu:
         outputs = fmu.vr("z_r1", "z_r2", "z_r3", "z_r4")

@@ -238,8 +238,9 @@ class RoadInput:
         Left-track profile z(x) [m].
     speed : float
         Forward speed V [m/s], finite and > 0.
-    wheelbase : float, default 2.8
-        Wheelbase L [m], finite and > 0.
+    wheelbase : float
+        Wheelbase L [m], finite and > 0: the vehicle's l_f + l_r
+        (`semiactive.parameters.VehicleParams.wheelbase`), which the road does not know.
     phase : str, default "coordinate"
         Right-track relation, one of ``PHASES``.
     fade_in : float, default 10.0
@@ -257,7 +258,7 @@ class RoadInput:
 
     __slots__ = ("profile", "speed", "wheelbase", "phase", "fade_in", "_sign")
 
-    def __init__(self, profile: RoadProfile, speed: float, wheelbase: float = 2.8,
+    def __init__(self, profile: RoadProfile, speed: float, wheelbase: float,
                  phase: str = "coordinate", fade_in: float = FADE_IN):
         _require(np.isfinite(speed) and speed > 0, "speed", speed, "finite speed > 0 m/s")
         _require(np.isfinite(wheelbase) and wheelbase > 0, "wheelbase", wheelbase, "finite wheelbase > 0 m")
