@@ -177,8 +177,9 @@ def _run(args) -> int:
     with _output_kept_only_if_written(args.out):
         output_dir(args.out)            # a wrong --out fails now, not after the simulation
         with runner.csv_stream(scenario, args.out) as stream:    # the CSV written while it runs
-            result = runner.run(scenario, fmus, progress=True, on_rows=stream)
-            values = runner.write_outputs(result, scenario, args.out, fmus, stream)
+            result = runner.run(scenario, fmus, progress=True, on_rows=stream)     # Ctrl-C: stops it
+            with runner.sigint_ignored():       # the files whole, not a part (well under a second)
+                values = runner.write_outputs(result, scenario, args.out, fmus, stream)
     print(f"{args.out}/scenario.toml, {args.out}/timeseries.csv, {args.out}/metrics.json")
     print(json.dumps({k: values[k] for k in ("az_wk_rms", "ay_wd_rms", "az_rms", "ay_rms",
                                              "steps", "wall_time_s")}, indent=2))
@@ -335,6 +336,28 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     return p
 
 
+#: The exit status after a Ctrl-C: 128 + SIGINT, as a shell reports a process the signal
+#: ended (harness.studies.cli.INTERRUPTED, a study's).
+INTERRUPTED = 130
+
+
+def interrupted_line(args, argv, interrupt: KeyboardInterrupt) -> str:
+    """The one line a command stopped by Ctrl-C ends with: what it kept, and the command
+    that gives it again (``argv`` as given)."""
+    import shlex
+
+    again = shlex.join(["python", "-m", "harness", *map(str, argv)])
+    if args.command == "run":
+        from harness.runner import interrupted_line as run_line
+
+        return run_line(args.out, again)
+    if args.command == "compare":
+        from harness.design_report import interrupted_line as compare_line
+
+        return compare_line(args.out, again, interrupt)
+    return f"{args.command} interrupted (Ctrl-C) before its end; run it again with the same command: {again}"
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     command = next((a for a in argv if not a.startswith("-")), None)
@@ -343,6 +366,9 @@ def main(argv=None) -> int:
                         format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
+    except KeyboardInterrupt as e:      # Ctrl-C: one line, what was kept and how to go on (a study's: its own)
+        log.error("%s", interrupted_line(args, argv, e))
+        return INTERRUPTED
     except Exception as e:
         from harness.definition.config import ConfigError
         from harness.engine.fmu import FmuError

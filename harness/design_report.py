@@ -151,11 +151,33 @@ def run_all(fmu_dir, duration: float | None = 20.0, seed: int | None = 1, progre
     """{road: {design: Result}} for `scenarios` (or ``runs``, as it gives them)."""
     runs = scenarios(fmu_dir, duration, seed) if runs is None else runs
     results = {}
-    for road, by_design in runs.items():
-        for design, scenario in by_design.items():
-            log.info("running %s on the %s road", design, road)
-            results.setdefault(road, {})[design] = runner.run(scenario, fmu_dir, progress)
+    try:
+        for road, by_design in runs.items():
+            for design, scenario in by_design.items():
+                log.info("running %s on the %s road", design, road)
+                results.setdefault(road, {})[design] = runner.run(scenario, fmu_dir, progress)
+    except KeyboardInterrupt:
+        raise CompareInterrupted(sum(map(len, results.values())), sum(map(len, runs.values()))) from None
     return results
+
+
+class CompareInterrupted(KeyboardInterrupt):
+    """Ctrl-C during the comparison's runs: ``done`` of its ``total`` runs were made (in
+    memory: none is kept, `interrupted_line`)."""
+
+    def __init__(self, done: int, total: int):
+        super().__init__(done, total)
+        self.done, self.total = done, total
+
+
+def interrupted_line(out_dir, command: str, interrupt: KeyboardInterrupt | None = None) -> str:
+    """The one line a comparison stopped by Ctrl-C ends with: it keeps nothing and does
+    not resume (its runs are held in memory until all are done); how to run it again."""
+    done = (f" after {interrupt.done} of its {interrupt.total} runs" if isinstance(interrupt, CompareInterrupted)
+            else "")
+    return (f"compare interrupted (Ctrl-C){done}: nothing of it kept (its files are written into {out_dir} only "
+            f"once all its runs are done; an earlier comparison's files there are as they were); it does not "
+            f"resume: the same command runs every run again: {command}")
 
 
 def write_inputs(out: Path, runs: dict, fmu_dir) -> None:
@@ -645,15 +667,16 @@ def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 
     table = _checked(results, runs)
     over = tension_warnings(table, runs)
     found = claims(results, table)
-    # metrics.json goes first and comes back last: while it exists, the files beside it are its run's.
-    (out / "metrics.json").unlink(missing_ok=True)
-    write_inputs(out, runs, fmu_dir)
-    pngs = {FIGURES[16]: _png(_time_histories(results, full=False)),
-            FIG16_FULL: _png(_time_histories(results, full=True)),
-            FIGURES[17]: _png(_lissajous(results)),
-            FIGURES[18]: _png(_psd_figure(results))}
-    for name, data in pngs.items():
-        _save(data, out / name)
-    write_atomic(out / "metrics.md", _markdown(table, found, results, first.duration, first.road.seed, over))
-    write_atomic(out / "metrics.json", json.dumps(_json(table, found, results), indent=2, allow_nan=False) + "\n")
+    with runner.sigint_ignored():      # the files all written, or none replaced: not stopped half-way
+        # metrics.json goes first and comes back last: while it exists, the files beside it are its run's.
+        (out / "metrics.json").unlink(missing_ok=True)
+        write_inputs(out, runs, fmu_dir)
+        pngs = {FIGURES[16]: _png(_time_histories(results, full=False)),
+                FIG16_FULL: _png(_time_histories(results, full=True)),
+                FIGURES[17]: _png(_lissajous(results)),
+                FIGURES[18]: _png(_psd_figure(results))}
+        for name, data in pngs.items():
+            _save(data, out / name)
+        write_atomic(out / "metrics.md", _markdown(table, found, results, first.duration, first.road.seed, over))
+        write_atomic(out / "metrics.json", json.dumps(_json(table, found, results), indent=2, allow_nan=False) + "\n")
     return table

@@ -5,7 +5,9 @@ import contextlib
 import json
 import logging
 import math
+import signal
 import tempfile
+import threading
 import time as clock
 import tomllib
 import zipfile
@@ -131,10 +133,73 @@ def run(scenario: Scenario, fmu_dir, progress: bool = False, scheme: str | None 
         # What the master is given, from the scenario, before it goes down to the master.
         record, parameters = _record(scenario), scenario.parameters(system)
         try:
-            return simulate(system, directory, scenario.duration, step=scenario.step, parameters=parameters,
-                            record=record, events=scenario.events, progress=progress, on_rows=on_rows)
+            with interrupts_between_chunks(on_rows) as on_rows:
+                return simulate(system, directory, scenario.duration, step=scenario.step, parameters=parameters,
+                                record=record, events=scenario.events, progress=progress, on_rows=on_rows)
         except StartValueError as e:
             raise _start_value_error(scenario, e) from None
+
+
+def _sigint_is_ours() -> bool:
+    """Whether this code may set SIGINT's handler: in the main thread (the only one that
+    can), and SIGINT is Python's KeyboardInterrupt (not an embedding application's own)."""
+    return (threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+
+
+@contextlib.contextmanager
+def interrupts_between_chunks(on_rows=None):
+    """The master's ``on_rows`` (None: none) as the one place where a Ctrl-C stops a run.
+
+    pythonfmu runs an FMU's model in this interpreter: a KeyboardInterrupt raised inside
+    it is caught by the FMU, which returns fmi2Fatal, and the run fails with that error
+    instead of stopping. In the block a SIGINT is only noted; the callable it gives (to
+    pass as ``on_rows``: called every chunk of steps, `harness.engine.master`) raises it
+    between two chunks, out of every FMU, and so does the block's end if the run's last
+    chunk is done by then. Elsewhere than in the main thread, or where SIGINT is not
+    Python's default, ``on_rows`` is given unchanged.
+    """
+    if not _sigint_is_ours():
+        yield on_rows
+        return
+    noted = []
+
+    def checked(names, time, values):
+        if on_rows is not None:
+            on_rows(names, time, values)
+        if noted:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, lambda signum, frame: noted.append(signum))
+    try:
+        yield checked
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if noted:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def sigint_ignored():
+    """SIGINT (Ctrl-C) ignored in the block (in the main thread, where it is Python's
+    default; else unchanged): for writes that must end whole, and for child processes
+    started in it, which keep ignoring it (an ignored signal stays so across ``exec``)."""
+    if not _sigint_is_ours():
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def interrupted_line(out_dir, command: str) -> str:
+    """The one line a run stopped by Ctrl-C ends with: what was kept, how to run it again."""
+    return (f"run interrupted (Ctrl-C): nothing of it kept (its files are written into {out_dir} only at its "
+            f"end, and the CSV written while it ran is removed; an earlier run's files there are as they "
+            f"were); run it again with the same command: {command}")
+
 
 
 def _check_fmus_exist(system: System, directory, source: str) -> None:

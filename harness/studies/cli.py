@@ -16,7 +16,8 @@ H-infinity designs).
 against the monolithic reference. `add_arguments` and `run` are the command line of
 ``python -m harness study`` and of ``python -m harness.studies`` (`main`). The exit
 status is 0, 1 if a run failed, 3 if a fault of the Dask cluster stopped the study
-(`harness.studies.faults`; the one line it ends with names the command that resumes it).
+(`harness.studies.faults`; the one line it ends with names the command that resumes it),
+130 if Ctrl-C did (a line of the same form: the runs stored, the command that resumes it).
 
 Command line::
 
@@ -39,7 +40,7 @@ from harness.studies.ablation import Ablation
 from harness.studies.baselines import Baselines
 from harness.studies.comparison import Comparison
 from harness.studies.damping import Damping
-from harness.studies.execute import dask_client
+from harness.studies.execute import dask_client, planned
 from harness.studies.faults import ClusterFault
 from harness.studies.figures import Figures
 from harness.studies.frequency_response import FrequencyResponse
@@ -52,6 +53,9 @@ from harness.studies.throughput import throughput, throughput_markdown, update_s
 log = logging.getLogger(__name__)
 #: The exit status of a study stopped by a cluster fault (1: runs failed; 2: a usage error).
 CLUSTER_FAULT = 3
+#: The exit status of a study stopped by Ctrl-C: 128 + SIGINT, as a shell reports a process
+#: the signal ended (and ``python -m harness`` for its other commands).
+INTERRUPTED = 130
 #: The studies by command-line name.
 STUDIES = {s.name: s for s in (FrequencyResponse, Damping, Kw2, Comparison, Reduction, Baselines, Figures,
                                 Ablation, Robustness)}
@@ -160,30 +164,42 @@ def run(args: argparse.Namespace) -> int:
     if missing and not args.scheduler:
         raise SystemExit(f"{', '.join(missing)} not in {args.fmus}: build with `python build_fmu.py --out {args.fmus}`")
     if args.name == "throughput":
-        given = {_dest(flag): default if getattr(args, _dest(flag)) is None else getattr(args, _dest(flag))
-                 for flag, (_, default, _) in THROUGHPUT_OPTIONS.items()}
-        text = throughput_markdown(throughput(args.fmus, args.out, runs=given["runs"], repeats=given["repeats"],
-                                              duration=given["duration"], progress=not args.no_progress))
-        print(text)
-        if args.doc:
-            update_section(args.doc, text)
-        return 0
+        try:
+            return _throughput(args)
+        except KeyboardInterrupt:
+            log.error("study throughput interrupted (Ctrl-C): nothing of it kept (its results are written only "
+                      "at its end); run it again with the same command: %s", resume_command(args))
+            raise SystemExit(INTERRUPTED) from None
     study = STUDIES[args.name]()
     study = study.quick() if args.quick else study
     inputs = {"overrides": overrides(args), "scenario": args.scenario}
-    overriding(study, study.runs(), inputs["overrides"])      # its errors before a cluster starts
-    if not study.runs():
-        doc = run_study(study, args.out, None, args.fmus, quick=args.quick, **inputs)
-    else:
-        try:
+    apply = overriding(study, study.runs(), inputs["overrides"])      # its errors before a cluster starts
+    try:
+        if not study.runs():
+            doc = run_study(study, args.out, None, args.fmus, quick=args.quick, **inputs)
+        else:
             with dask_client(args.scheduler, args.workers) as client:
                 doc = run_study(study, args.out, client, args.fmus, quick=args.quick,
                                 retry_failed=args.retry_failed, progress=not args.no_progress, **inputs)
-        except ClusterFault as fault:
-            log.error("%s", fault_line(study.name, fault, args))
-            raise SystemExit(CLUSTER_FAULT) from None     # an exit: `harness study` removes an --out left empty
+    except ClusterFault as fault:
+        log.error("%s", fault_line(study.name, fault, args))
+        raise SystemExit(CLUSTER_FAULT) from None     # an exit: `harness study` removes an --out left empty
+    except KeyboardInterrupt:
+        log.error("%s", interrupted_line(study.name, planned([apply(spec) for spec in study.runs()]), args))
+        raise SystemExit(INTERRUPTED) from None
     print(f"{study.name}: {doc['runs']['ok']} ok, {doc['runs']['failed']} failed; {args.out / 'summary.md'}")
     return 1 if doc["runs"]["failed"] else 0
+
+
+def _throughput(args: argparse.Namespace) -> int:
+    given = {_dest(flag): default if getattr(args, _dest(flag)) is None else getattr(args, _dest(flag))
+             for flag, (_, default, _) in THROUGHPUT_OPTIONS.items()}
+    text = throughput_markdown(throughput(args.fmus, args.out, runs=given["runs"], repeats=given["repeats"],
+                                          duration=given["duration"], progress=not args.no_progress))
+    print(text)
+    if args.doc:
+        update_section(args.doc, text)
+    return 0
 
 
 def resume_command(args: argparse.Namespace) -> str:
@@ -206,6 +222,21 @@ def fault_line(name: str, fault: ClusterFault, args: argparse.Namespace) -> str:
             "others not recorded" if runs is not None else "no run done")
     return (f"study {name} stopped by a fault of the Dask cluster, not of its runs: {fault.what}; {done}; "
             f"resume with the same command: {resume_command(args)}")
+
+
+def interrupted_line(name: str, wanted: dict, args: argparse.Namespace) -> str:
+    """The one line a study stopped by Ctrl-C ends with (as `fault_line`): the runs of
+    ``wanted`` (`harness.studies.execute.planned`) stored in ``args.out`` -- each record is
+    written whole, so a file is a finished run -- and the command that resumes it."""
+    folder = args.out / "runs"
+    stored = sum((folder / f"{key}.json").is_file() for key in wanted)
+    if not wanted:
+        kept = "it stores no runs (its results are written at its end), so it starts again"
+    elif stored == len(wanted):
+        kept = f"all {stored} runs done and stored in {folder}, its report not written"
+    else:
+        kept = f"{stored} of {len(wanted)} runs done and stored in {folder}, the {len(wanted) - stored} others not"
+    return f"study {name} interrupted (Ctrl-C): {kept}; resume with the same command: {resume_command(args)}"
 
 
 def main(argv=None) -> int:

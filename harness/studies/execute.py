@@ -26,6 +26,7 @@ from pathlib import Path
 from distributed import Client, KilledWorker, LocalCluster, as_completed
 from tqdm import tqdm
 
+from harness.runner import sigint_ignored
 from harness.studies.faults import ClusterFault, fault_of, killed_error, never_ran, quiet
 from harness.studies.runs import TASKS
 from harness.studies.store import FAILED, OK, RunStore, run_key
@@ -100,21 +101,40 @@ def dask_client(scheduler: str | None = None, workers: int | None = None):
             with quiet() if faulted else nullcontext(), suppress(*(OSError, TimeoutError) if faulted else ()):
                 client.close(timeout=CLOSE_TIMEOUT_S)
         return
-    cluster = LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1, processes=True,
-                           dashboard_address=":0")
+    # A Ctrl-C goes to the terminal's whole process group: the worker processes would each
+    # stop with a KeyboardInterrupt traceback, and the scheduler warn of the runs lost, while
+    # this process is the one that stops the study (one line; harness.studies.cli). Started
+    # with SIGINT ignored, they keep ignoring it (a Ctrl-C during the cluster's start, a few
+    # seconds, is therefore not seen).
+    with sigint_ignored():
+        cluster = LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1, processes=True,
+                               dashboard_address=":0")
     client = Client(cluster)
     try:
         yield client
     finally:
-        # On a loaded machine the workers can take longer to stop than distributed's
-        # default timeouts; the study's results are written by then, so a slow shutdown
-        # is no failure of the study (the workers are this process's children and end with it).
+        # On a loaded machine (or after a Ctrl-C, with runs under way) a worker can take
+        # longer to stop than the 4 s its nanny gives it, which then kills it and says so
+        # in warnings, as the scheduler does of the runs it loses: quiet, since nothing of
+        # the study depends on the workers by then (the records are stored, and the
+        # workers are this process's children and end with it). Our own warning stays.
+        # The workers log to this process's stderr too (of the runs cut short after a Ctrl-C).
+        with quiet(), suppress(Exception):
+            client.run(_quiet_worker)
         for close, timeout in ((client.close, CLOSE_TIMEOUT_S), (cluster.close, CLOSE_TIMEOUT_S)):
             try:
-                close(timeout=timeout)
+                with quiet():
+                    close(timeout=timeout)
             except TimeoutError:
                 log.warning("the local Dask cluster did not stop within %g s; its workers end with this process",
                             timeout)
+
+
+def _quiet_worker() -> None:
+    """In a worker of the local cluster about to close: distributed's loggers silenced (`quiet`)."""
+    for name in ("distributed", *logging.Logger.manager.loggerDict):
+        if name == "distributed" or name.startswith("distributed."):
+            logging.getLogger(name).setLevel(logging.CRITICAL + 1)
 
 
 @dataclass
@@ -192,12 +212,7 @@ def execute(specs, out_dir, client, fmu_dir, *, retry_failed: bool = False, labe
     start = time.perf_counter()
     out_dir, fmu_dir = Path(out_dir).resolve(), str(Path(fmu_dir).resolve())
     store, done = RunStore(out_dir), Execution()
-    wanted = {}
-    for spec in specs:
-        if spec.get("synthesis"):
-            wanted.setdefault(run_key(spec["synthesis"]), spec["synthesis"])
-    for spec in specs:
-        wanted.setdefault(run_key(spec), spec)
+    wanted = planned(specs)
     done.planned = len(wanted)
     futures = _submit(wanted, store, done, client, fmu_dir, str(out_dir), retry_failed, label)
     if on_record:
@@ -224,6 +239,18 @@ def execute(specs, out_dir, client, fmu_dir, *, retry_failed: bool = False, labe
         bar.close()
         done.wall_s = time.perf_counter() - start
     return done
+
+
+def planned(specs) -> dict[str, dict]:
+    """The runs `execute` does for ``specs``, by key: the syntheses they need first, then
+    the specs themselves, each once."""
+    wanted = {}
+    for spec in specs:
+        if spec.get("synthesis"):
+            wanted.setdefault(run_key(spec["synthesis"]), spec["synthesis"])
+    for spec in specs:
+        wanted.setdefault(run_key(spec), spec)
+    return wanted
 
 
 def _submit(wanted: dict, store: RunStore, done: Execution, client, fmu_dir: str, out_dir: str,
