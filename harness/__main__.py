@@ -329,8 +329,10 @@ def parser(command: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("--version", action=_Version, help=f"print the version of {DISTRIBUTION} and exit")
     sub = p.add_subparsers(dest="command", required=True)
     for name, (help_text, arguments) in COMMANDS.items():
+        # study's own -h describes the study named before it (harness.studies.cli)
         q = sub.add_parser(name, help=help_text, description=help_text, epilog=EXAMPLES[name],
-                           formatter_class=argparse.RawDescriptionHelpFormatter)
+                           formatter_class=argparse.RawDescriptionHelpFormatter,
+                           add_help=name != "study" or name != command)
         if name == command:
             arguments(q)
     return p

@@ -1,10 +1,11 @@
-"""Ctrl-C, and how a study ends (issue 19, item 4).
+"""Ctrl-C, and how a study ends (issue 19, item 4); ``study NAME --help`` (item 5).
 
 A Ctrl-C is SIGINT sent to the command's whole process group, as a terminal sends it,
 once the command's first output appears (the CSV being written, a stored run, the
 comparison's second run): the command ends with status 130 and one line on stderr, no
 traceback, saying what it kept and the command that resumes it, which then completes. A
 study's local cluster stops without a warning of Dask, also with a worker slow to exit.
+``study NAME --help`` describes each study, its run counts those of its specs.
 """
 import json
 import os
@@ -17,6 +18,13 @@ import time
 from pathlib import Path
 
 import pytest
+
+from harness.studies import STUDIES
+from harness.studies.about import COMMON_OUTPUTS
+from harness.studies.cli import describe
+from harness.studies.execute import planned
+from harness.studies.throughput import ABOUT as THROUGHPUT_ABOUT
+from harness.studies.throughput import run_count
 
 ROOT = Path(__file__).resolve().parents[1]
 #: s, the bound of every wait here (a quick study takes 10-20 s on 2 busy cores).
@@ -122,6 +130,9 @@ def test_ctrl_c_stops_a_study_in_one_line_and_its_command_resumes_it_to_a_quiet_
     assert doc["complete"] and doc["runs"]["reused"] == stored and doc["runs"]["executed"] == 20 - stored
     noise = [word for word in DASK_WORDS if word in again.stderr]
     assert not noise, again.stderr          # a study's normal end: no Dask warning
+    # the outputs its --help names are the files it wrote
+    named = describe("damping").split("outputs in --out: ")[1].replace("\n  ", " ").split(", ")
+    assert sorted(named) == sorted(p.name + "/" * p.is_dir() for p in out.iterdir())
 
 
 #: A worker whose process takes 6 s to exit (a loaded machine's slow shutdown), in a local
@@ -150,3 +161,39 @@ def test_the_local_cluster_stops_without_a_dask_warning_when_a_worker_is_slow_to
                           env={**os.environ, "PYTHONPATH": str(ROOT)})     # this checkout's harness
     assert done.returncode == 0 and done.stdout.strip() == "stopped", done.stderr
     assert not any(word in done.stderr for word in DASK_WORDS), done.stderr
+
+
+@pytest.mark.parametrize("name", [*STUDIES, "throughput"])
+def test_study_help_describes_the_study_with_the_run_counts_of_its_specs(name):
+    # Before: the same text for every study.
+    text = " ".join(describe(name).split())          # unwrapped
+    assert f"study {name}: " in text and "varies: " in text and "time: " in text, text
+    assert ("docs/performance.md" if name == "throughput" else "measured on 2 cores") in text, text
+    if name == "throughput":
+        assert f"runs: {run_count()} co-simulations" in text
+        assert all(f in text for f in THROUGHPUT_ABOUT.outputs)
+        return
+    cls = STUDIES[name]
+    for label, study in (("full", cls()), ("--quick", cls().quick())):
+        n = len(planned(study.runs()))
+        assert (f"{label} {n} (" in text) if n else "runs: none on Dask" in text, (label, n, text)
+    assert all(f in text for f in (*cls.about.outputs, *COMMON_OUTPUTS)), text
+
+
+@pytest.mark.slow      # child processes
+@pytest.mark.parametrize("command", [("harness", "study", "damping"), ("harness.studies", "kw2")])
+def test_study_name_help_prints_the_description_and_the_options(command):
+    done = subprocess.run([sys.executable, "-m", *command, "--help"], cwd=ROOT, capture_output=True, text=True,
+                          timeout=TIMEOUT_S)
+    assert done.returncode == 0, done.stderr
+    assert describe(command[-1]) in done.stdout and "--out DIR" in done.stdout, done.stdout
+
+
+@pytest.mark.slow      # child processes
+def test_study_help_of_a_study_without_runs_names_the_files_it_writes(fmu_dir, tmp_path):
+    out = tmp_path / "frequency-response"
+    done = subprocess.run([sys.executable, "-m", "harness", "study", "frequency-response", "--quick", "--fmus",
+                           fmu_dir, "--out", out], cwd=ROOT, capture_output=True, text=True, timeout=TIMEOUT_S)
+    assert done.returncode == 0, done.stderr
+    named = describe("frequency-response").split("outputs in --out: ")[1].replace("\n  ", " ").split(", ")
+    assert sorted(named) == sorted(p.name for p in out.iterdir())

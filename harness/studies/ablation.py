@@ -22,6 +22,7 @@ import numpy as np
 
 from semiactive.domain import DEFAULT_SPEED
 
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, study_scenario, synthesis_spec
 from harness.studies.store import OK
@@ -89,6 +90,14 @@ class Ablation:
     coordinate road (the vertical claim), both paired per road realisation."""
 
     name: ClassVar[str] = "ablation"
+    #: What ``study ablation --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="what the central claim depends on: one design choice changed at a time",
+        varies="one design choice at a time (the variants of harness.studies.ablation.VARIANTS), both "
+               "H-infinity designs synthesised with it and co-simulated on road seeds: the suspension model's "
+               "lateral gain and the vertical claim against passive",
+        outputs=("ablation.png",),
+        quick_s=40.1, full="1040 runs, 557.6 s on 2 workers (docs/results.md, 2026-12-15)")
     variants: tuple[str, ...] = tuple(VARIANTS)
     seeds: tuple[int, ...] = tuple(range(1, 21))
     coordinate: bool = True       # also the vertical claim (coordinate road, passive reference)

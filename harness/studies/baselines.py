@@ -23,6 +23,7 @@ from semiactive.designs import PAPER_DESIGNS as H_INF
 from semiactive.domain import DEFAULT_SPEED, LAW_DESIGNS
 
 from harness.definition.metrics import T_SKIP
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, study_scenario
 from harness.studies.store import OK, run_key
@@ -70,6 +71,13 @@ class Baselines:
     """
 
     name: ClassVar[str] = "baselines"
+    #: What ``study baselines --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="the simple laws skyhook and SH-ADD tuned and set against the H-infinity designs (not in the paper)",
+        varies="the tuning parameter of skyhook (zeta_sky) and of SH-ADD (f_cross) on several road seeds, "
+               "then both laws at their defaults against passive and the H-infinity designs, both roads",
+        outputs=("baselines_sweep.png",),
+        quick_s=30.7, full="420 runs, 374 s on 2 workers (docs/results.md, 2026-12-15)")
     zeta_sky: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.5)
     f_cross: tuple[float, ...] = (0.25, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 8.0)     # Hz
     seeds: tuple[int, ...] = tuple(range(1, 11))

@@ -37,6 +37,8 @@ from pathlib import Path
 
 from harness.paths import DEFAULT_FMUS
 from harness.studies.ablation import Ablation
+from harness.studies.about import describe as describe_study
+from harness.studies.about import paragraph
 from harness.studies.baselines import Baselines
 from harness.studies.comparison import Comparison
 from harness.studies.damping import Damping
@@ -48,7 +50,8 @@ from harness.studies.kw2 import Kw2
 from harness.studies.reduction import Reduction
 from harness.studies.robustness import Robustness
 from harness.studies.study import COSIMULATING, overriding, run_study
-from harness.studies.throughput import throughput, throughput_markdown, update_section
+from harness.studies.throughput import ABOUT as THROUGHPUT_ABOUT
+from harness.studies.throughput import run_count, throughput, throughput_markdown, update_section
 
 log = logging.getLogger(__name__)
 #: The exit status of a study stopped by a cluster fault (1: runs failed; 2: a usage error).
@@ -79,8 +82,42 @@ NOT_THROUGHPUT = {"--quick": "quick", "--scheduler": "scheduler", "--workers": "
                   "--retry-failed": "retry_failed", "--scenario": "scenario", "--set": "set"}
 
 
+class _Help(argparse.Action):
+    """``-h``, ``--help``: the usage and options; after a study's name, that study's
+    description first (`describe`: computed only when asked)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        name = getattr(namespace, "name", None)     # a positional before the option is parsed first
+        if name:
+            parser.description = describe(name)
+        parser.print_help()
+        parser.exit()
+
+
+def describe(name: str) -> str:
+    """What study ``name`` varies, its runs full and --quick, their times and its outputs
+    (`harness.studies.about`)."""
+    if name == "throughput":
+        info, given = THROUGHPUT_ABOUT, {_dest(f): d for f, (_, d, _) in THROUGHPUT_OPTIONS.items()}
+        return "\n".join(map(paragraph, [
+            f"study throughput: {info.title}", "", f"varies: {info.varies}",
+            f"runs: {run_count(runs=given['runs'], repeats=given['repeats'])} co-simulations of "
+            f"{given['duration']:g} s with the default options (no --quick)",
+            f"time: {info.full}",
+            f"outputs in --out: {', '.join(info.outputs)}; with --doc FILE, its section \"Studies on Dask\""]))
+    return describe_study(name, STUDIES[name].about, STUDIES[name](), STUDIES[name]().quick())
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``python -m harness study`` (and ``python -m harness.studies``)."""
+    """The options of ``python -m harness study`` (and ``python -m harness.studies``); its
+    ``-h``, ``--help`` describes the study named before it (`describe`), if the parser was
+    made without one of its own (``add_help=False``)."""
+    if not parser.add_help:
+        parser.add_argument("-h", "--help", action=_Help,
+                            help="show this help (after NAME: what the study varies, its runs and times) and exit")
     parser.add_argument("name", choices=[*STUDIES, "throughput"],
                         help="study to run, or throughput: runs per second of study runs with 1 and 2 workers "
                              "(not `python -m harness bench`)")
@@ -243,7 +280,7 @@ def main(argv=None) -> int:
     """``python -m harness.studies``; returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m harness.studies", description=__doc__.split("\n\n")[0],
                                      epilog="examples:" + __doc__.split("Command line::")[1],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, add_help=False)
     add_arguments(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")

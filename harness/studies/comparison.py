@@ -11,6 +11,7 @@ from typing import ClassVar
 from harness import design_report
 from harness.definition.config import read_toml
 from harness.paths import SCENARIOS_DIR
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.store import OK
 
@@ -25,6 +26,14 @@ class Comparison:
     """
 
     name: ClassVar[str] = "comparison"
+    #: What ``study comparison --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="paper Figs. 16-18: passive and the H-infinity designs on both roads",
+        varies="nothing: every design the FMUs carry on both paper roads, as python -m harness compare "
+               "(one task)",
+        outputs=("fig16_time_histories.png", "fig16_time_histories_full.png", "fig17_lissajous.png",
+                 "fig18_psd.png", "metrics.md", "metrics.json", "scenarios/"),
+        quick_s=14.8, full="7.4 s for its runs (docs/results.md, 2026-12-12)")
     duration: float = 20.0       # s
     seed: int = 1
 

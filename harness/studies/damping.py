@@ -14,6 +14,7 @@ import numpy as np
 from semiactive.domain import DEFAULT_SPEED
 
 from harness.definition.metrics import T_SKIP
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, study_scenario
 from harness.studies.study import figure, json_floats
@@ -30,6 +31,13 @@ class Damping:
     """
 
     name: ClassVar[str] = "damping"
+    #: What ``study damping --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="paper Fig. 8: the passive damping grid C_f x C_r on ride and lateral comfort",
+        varies="the passive dampers C_f x C_r over a square grid, and the paper's point: each on the "
+               "coordinate road (Wk a_z RMS) and the antiphase road (Wd a_y RMS)",
+        outputs=("fig8_damping_contours.png",),
+        quick_s=14.3, full="724 co-simulations of 20 s, 411 s on 2 workers (docs/results.md, 2026-12-12)")
     c_lo: float = 500.0          # N s/m
     c_hi: float = 5000.0         # N s/m
     spacing: float = 250.0       # N s/m

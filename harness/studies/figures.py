@@ -29,6 +29,7 @@ from semiactive.road import CLASS_STEP, N0, ROAD_CLASSES, RoadInput, RoadProfile
 from harness.definition.scenario import Scenario
 from harness.definition.systems import load_system
 from harness.engine.files import finite_or_none, write_json
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.study import figure
 from harness.studies.verdicts import mean_halfwidth
@@ -141,6 +142,14 @@ class Figures:
     """Paper Figs. 4, 5, 7, 13 and 15 from the model package (Fig. 10: frequency-response)."""
 
     name: ClassVar[str] = "figures"
+    #: What ``study figures --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="paper Figs. 4, 5, 7, 13 and 15: road, weights, damper",
+        varies="nothing swept: the paper's Figs. 4, 5, 7, 13 and 15 from the model package (road PSD and "
+               "profiles over road realisations, the weights, the damper's force and lag)",
+        outputs=("fig04_road_psd.png", "fig05_road_profiles.png", "fig07_weights_sensitivity.png",
+                 "fig13_weights.png", "fig15_damper.png", "figures.json"),
+        quick_s=9.4, full="8.8 s in its process, 11.4 s with the interpreter's start (docs/results.md, 2026-12-15)")
     road_class: str = "C"                 # Sec. 2.3
     realisations: int = 20                # road seeds 1..N (Figs. 4, 5)
     segment: float = 327.68               # m, Welch segment (2**15 samples of 1 cm): dn = 3.05e-3 cycle/m

@@ -20,6 +20,7 @@ from semiactive.parameters import PlantParams
 from semiactive.road import displacement_psd
 from semiactive.vehicle import passive_model
 
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.study import figure
 
@@ -123,6 +124,14 @@ class FrequencyResponse:
     """
 
     name: ClassVar[str] = "frequency-response"
+    #: What ``study frequency-response --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="paper Figs. 3, 10 and 11: the linear model's response to the antiphase road, exact delay and Padé",
+        varies="speed, suspension model (with, without) and delay model (exact, Padé) of the linear passive "
+               "design model: its response a_y, phi, gamma to the antiphase road over frequency, and the RMS "
+               "of each on the ISO 8608 road",
+        outputs=("fig3_antiphase_response.png", "fig10_delay_pade.png", "fig11_antiphase_response.png"),
+        quick_s=7.8, full="3.8 s in its process (study.json total_s; docs/results.md, 2026-12-15)")
     speeds: tuple[float, ...] = (33.3, 16.7)   # m/s: Fig. 3 at 120 km/h, Fig. 11 at 60 km/h
     f_min: float = 0.1                         # Hz
     f_max: float = 30.0                        # Hz

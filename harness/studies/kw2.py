@@ -16,6 +16,7 @@ from scipy.stats import spearmanr
 
 from semiactive.domain import DEFAULT_SPEED
 
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, study_scenario, synthesis_spec
 from harness.studies.store import OK
@@ -33,6 +34,13 @@ class Kw2:
     """
 
     name: ClassVar[str] = "kw2"
+    #: What ``study kw2 --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="paper Fig. 14: the lateral weight K_w2 swept for both H-infinity designs",
+        varies="the lateral weight K_w2 of both H-infinity designs, each synthesised and co-simulated on the "
+               "antiphase road, against passive: roll acceleration and roll angle RMS",
+        outputs=("fig14_kw2.png",),
+        quick_s=22.1, full="41 tasks, 50.5 s on 1 worker (docs/results.md, 2026-12-12)")
     K_w2: tuple[float, ...] = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 4000.0, 6000.0)
     designs: tuple[str, ...] = ("hinf_susp", "hinf_nosusp")
     duration: float = 20.0       # s

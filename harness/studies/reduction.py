@@ -37,6 +37,7 @@ from harness.definition.scenario import Scenario
 from harness.definition.systems import load_system
 from harness.engine.master import step_count
 from harness.paths import DESIGNS_DIR
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.study import figure
 from harness.studies.verdicts import HOLDS, MARGIN_PERCENT, mean_ci, word_of
@@ -95,6 +96,14 @@ class Reduction:
     """Balanced truncation order of each H-infinity design, by closed-loop comfort."""
 
     name: ClassVar[str] = "reduction"
+    #: What ``study reduction --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="the balanced-truncation order of the reduced H-infinity designs (not in the paper)",
+        varies="the order of the balanced truncation of each H-infinity design: its closed loop (the "
+               "monolithic loop, no FMU) on road seeds with random and with fixed line amplitudes, both "
+               "roads, against the full design's",
+        outputs=("reduction_orders.png",),
+        quick_s=26.7, full="995 s in one process (docs/results.md, 2026-12-15)")
     designs: tuple[str, ...] = ("hinf_susp", "hinf_nosusp")
     orders: tuple[int, ...] = (*range(1, 25), 28, 32, 40)
     seeds: tuple[int, ...] = tuple(range(1, 21))

@@ -31,6 +31,7 @@ from semiactive.domain import DEFAULT_SPEED, DESIGNS, MATRIX_DESIGNS, PHASES
 
 from harness.definition.metrics import BY_KEY, T_SKIP
 from harness.paths import DESIGNS_DIR
+from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, study_scenario, synthesis_spec
 from harness.studies.store import OK, run_key
@@ -113,6 +114,15 @@ class Robustness:
     """
 
     name: ClassVar[str] = "robustness"
+    #: What ``study robustness --help`` says of it (`harness.studies.about`).
+    about: ClassVar[About] = About(
+        title="the paper's claims on many random roads and four speeds, graded by one rule",
+        varies="the road realisation (random amplitudes, road seeds) and the speed, for every design; the "
+               "H-infinity designs also synthesised for each speed and at equal K_w2, passive at damping "
+               "points around the paper's; the paper's claims graded by one rule",
+        outputs=("robustness_speeds.png",),
+        quick_s=55.2, full="1728 runs of 8 s, 713 s on 2 workers, 12 min 20 s with the cluster's start and stop "
+                           "(docs/results.md, 2026-12-15)")
     speeds: tuple[float, ...] = (10.0, 16.7, 25.0, 33.3)   # m/s
     seeds: tuple[int, ...] = tuple(range(1, 21))
     duration: float = 8.0        # s per run: the full study in 15 min on 2 workers of this shared machine

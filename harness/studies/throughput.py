@@ -19,9 +19,27 @@ import dask
 import numpy as np
 
 from harness.engine.files import write_atomic, write_json
+from harness.studies.about import About
 from harness.studies.execute import attempt, brief, dask_client, execute
 from harness.studies.runs import cosim_run, cosim_spec, study_scenario
 from harness.studies.store import OK
+
+#: What ``study throughput --help`` says of it (`harness.studies.about`); no --quick.
+ABOUT = About(
+    title="runs per second of study runs on 1 and 2 workers (not python -m harness bench)",
+    varies="the number of workers (1 and 2): batches of --runs passive co-simulations of --duration s on Dask "
+           "local clusters and, between them, on plain process pools, --repeats times: runs per second",
+    outputs=("throughput.json",), quick_s=float("nan"),
+    full="its batches ran at 4.3 and 8.2 runs/s on Dask with 1 and 2 workers, 5.3 and 9.8 on the pools "
+         "(docs/performance.md, 2026-12-12): about 50 s of batches, and the clusters' and pools' start")
+#: The worker counts `throughput` compares by default.
+WORKERS = (1, 2)
+
+
+def run_count(workers=WORKERS, runs: int = 24, repeats: int = 3) -> int:
+    """The co-simulations `throughput` runs: a warm-up run per worker, then ``repeats``
+    batches of ``runs`` on each cluster and each pool."""
+    return 2 * (sum(workers) + len(workers) * runs * repeats)
 
 
 @contextmanager
@@ -39,7 +57,7 @@ def _environ(values: dict):
                 os.environ[k] = v
 
 
-def throughput(fmu_dir, out_dir, workers=(1, 2), runs: int = 24, repeats: int = 3, duration: float = 10.0,
+def throughput(fmu_dir, out_dir, workers=WORKERS, runs: int = 24, repeats: int = 3, duration: float = 10.0,
                progress: bool = False) -> dict:
     """Study throughput (runs per second) on local clusters of 1, 2, ... workers.
 
