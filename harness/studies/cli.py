@@ -16,7 +16,8 @@ H-infinity designs).
 against the monolithic reference. `add_arguments` and `run` are the command line of
 ``python -m harness study`` and of ``python -m harness.studies`` (`main`). The exit
 status is 0, 1 if a run failed, 3 if a fault of the Dask cluster stopped the study
-(`harness.studies.faults`; the one line it ends with names the command that resumes it).
+(`harness.studies.faults`; the one line it ends with names the command that resumes it),
+130 if Ctrl-C did (a line of the same form: the runs stored, the command that resumes it).
 
 Command line::
 
@@ -36,10 +37,12 @@ from pathlib import Path
 
 from harness.paths import DEFAULT_FMUS
 from harness.studies.ablation import Ablation
+from harness.studies.about import describe as describe_study
+from harness.studies.about import paragraph
 from harness.studies.baselines import Baselines
 from harness.studies.comparison import Comparison
 from harness.studies.damping import Damping
-from harness.studies.execute import dask_client
+from harness.studies.execute import dask_client, planned
 from harness.studies.faults import ClusterFault
 from harness.studies.figures import Figures
 from harness.studies.frequency_response import FrequencyResponse
@@ -47,11 +50,15 @@ from harness.studies.kw2 import Kw2
 from harness.studies.reduction import Reduction
 from harness.studies.robustness import Robustness
 from harness.studies.study import COSIMULATING, overriding, run_study
-from harness.studies.throughput import throughput, throughput_markdown, update_section
+from harness.studies.throughput import ABOUT as THROUGHPUT_ABOUT
+from harness.studies.throughput import run_count, throughput, throughput_markdown, update_section
 
 log = logging.getLogger(__name__)
 #: The exit status of a study stopped by a cluster fault (1: runs failed; 2: a usage error).
 CLUSTER_FAULT = 3
+#: The exit status of a study stopped by Ctrl-C: 128 + SIGINT, as a shell reports a process
+#: the signal ended (and ``python -m harness`` for its other commands).
+INTERRUPTED = 130
 #: The studies by command-line name.
 STUDIES = {s.name: s for s in (FrequencyResponse, Damping, Kw2, Comparison, Reduction, Baselines, Figures,
                                 Ablation, Robustness)}
@@ -75,8 +82,42 @@ NOT_THROUGHPUT = {"--quick": "quick", "--scheduler": "scheduler", "--workers": "
                   "--retry-failed": "retry_failed", "--scenario": "scenario", "--set": "set"}
 
 
+class _Help(argparse.Action):
+    """``-h``, ``--help``: the usage and options; after a study's name, that study's
+    description first (`describe`: computed only when asked)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        name = getattr(namespace, "name", None)     # a positional before the option is parsed first
+        if name:
+            parser.description = describe(name)
+        parser.print_help()
+        parser.exit()
+
+
+def describe(name: str) -> str:
+    """What study ``name`` varies, its runs full and --quick, their times and its outputs
+    (`harness.studies.about`)."""
+    if name == "throughput":
+        info, given = THROUGHPUT_ABOUT, {_dest(f): d for f, (_, d, _) in THROUGHPUT_OPTIONS.items()}
+        return "\n".join(map(paragraph, [
+            f"study throughput: {info.title}", "", f"varies: {info.varies}",
+            f"runs: {run_count(runs=given['runs'], repeats=given['repeats'])} co-simulations of "
+            f"{given['duration']:g} s with the default options (no --quick)",
+            f"time: {info.full}",
+            f"outputs in --out: {', '.join(info.outputs)}; with --doc FILE, its section \"Studies on Dask\""]))
+    return describe_study(name, STUDIES[name].about, STUDIES[name](), STUDIES[name]().quick())
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``python -m harness study`` (and ``python -m harness.studies``)."""
+    """The options of ``python -m harness study`` (and ``python -m harness.studies``); its
+    ``-h``, ``--help`` describes the study named before it (`describe`), if the parser was
+    made without one of its own (``add_help=False``)."""
+    if not parser.add_help:
+        parser.add_argument("-h", "--help", action=_Help,
+                            help="show this help (after NAME: what the study varies, its runs and times) and exit")
     parser.add_argument("name", choices=[*STUDIES, "throughput"],
                         help="study to run, or throughput: runs per second of study runs with 1 and 2 workers "
                              "(not `python -m harness bench`)")
@@ -160,30 +201,42 @@ def run(args: argparse.Namespace) -> int:
     if missing and not args.scheduler:
         raise SystemExit(f"{', '.join(missing)} not in {args.fmus}: build with `semiactive build --out {args.fmus}`")
     if args.name == "throughput":
-        given = {_dest(flag): default if getattr(args, _dest(flag)) is None else getattr(args, _dest(flag))
-                 for flag, (_, default, _) in THROUGHPUT_OPTIONS.items()}
-        text = throughput_markdown(throughput(args.fmus, args.out, runs=given["runs"], repeats=given["repeats"],
-                                              duration=given["duration"], progress=not args.no_progress))
-        print(text)
-        if args.doc:
-            update_section(args.doc, text)
-        return 0
+        try:
+            return _throughput(args)
+        except KeyboardInterrupt:
+            log.error("study throughput interrupted (Ctrl-C): nothing of it kept (its results are written only "
+                      "at its end); run it again with the same command: %s", resume_command(args))
+            raise SystemExit(INTERRUPTED) from None
     study = STUDIES[args.name]()
     study = study.quick() if args.quick else study
     inputs = {"overrides": overrides(args), "scenario": args.scenario}
-    overriding(study, study.runs(), inputs["overrides"])      # its errors before a cluster starts
-    if not study.runs():
-        doc = run_study(study, args.out, None, args.fmus, quick=args.quick, **inputs)
-    else:
-        try:
+    apply = overriding(study, study.runs(), inputs["overrides"])      # its errors before a cluster starts
+    try:
+        if not study.runs():
+            doc = run_study(study, args.out, None, args.fmus, quick=args.quick, **inputs)
+        else:
             with dask_client(args.scheduler, args.workers) as client:
                 doc = run_study(study, args.out, client, args.fmus, quick=args.quick,
                                 retry_failed=args.retry_failed, progress=not args.no_progress, **inputs)
-        except ClusterFault as fault:
-            log.error("%s", fault_line(study.name, fault, args))
-            raise SystemExit(CLUSTER_FAULT) from None     # an exit: `harness study` removes an --out left empty
+    except ClusterFault as fault:
+        log.error("%s", fault_line(study.name, fault, args))
+        raise SystemExit(CLUSTER_FAULT) from None     # an exit: `harness study` removes an --out left empty
+    except KeyboardInterrupt:
+        log.error("%s", interrupted_line(study.name, planned([apply(spec) for spec in study.runs()]), args))
+        raise SystemExit(INTERRUPTED) from None
     print(f"{study.name}: {doc['runs']['ok']} ok, {doc['runs']['failed']} failed; {args.out / 'summary.md'}")
     return 1 if doc["runs"]["failed"] else 0
+
+
+def _throughput(args: argparse.Namespace) -> int:
+    given = {_dest(flag): default if getattr(args, _dest(flag)) is None else getattr(args, _dest(flag))
+             for flag, (_, default, _) in THROUGHPUT_OPTIONS.items()}
+    text = throughput_markdown(throughput(args.fmus, args.out, runs=given["runs"], repeats=given["repeats"],
+                                          duration=given["duration"], progress=not args.no_progress))
+    print(text)
+    if args.doc:
+        update_section(args.doc, text)
+    return 0
 
 
 def resume_command(args: argparse.Namespace) -> str:
@@ -208,11 +261,26 @@ def fault_line(name: str, fault: ClusterFault, args: argparse.Namespace) -> str:
             f"resume with the same command: {resume_command(args)}")
 
 
+def interrupted_line(name: str, wanted: dict, args: argparse.Namespace) -> str:
+    """The one line a study stopped by Ctrl-C ends with (as `fault_line`): the runs of
+    ``wanted`` (`harness.studies.execute.planned`) stored in ``args.out`` -- each record is
+    written whole, so a file is a finished run -- and the command that resumes it."""
+    folder = args.out / "runs"
+    stored = sum((folder / f"{key}.json").is_file() for key in wanted)
+    if not wanted:
+        kept = "it stores no runs (its results are written at its end), so it starts again"
+    elif stored == len(wanted):
+        kept = f"all {stored} runs done and stored in {folder}, its report not written"
+    else:
+        kept = f"{stored} of {len(wanted)} runs done and stored in {folder}, the {len(wanted) - stored} others not"
+    return f"study {name} interrupted (Ctrl-C): {kept}; resume with the same command: {resume_command(args)}"
+
+
 def main(argv=None) -> int:
     """``python -m harness.studies``; returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m harness.studies", description=__doc__.split("\n\n")[0],
                                      epilog="examples:" + __doc__.split("Command line::")[1],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+                                     formatter_class=argparse.RawDescriptionHelpFormatter, add_help=False)
     add_arguments(parser)
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
