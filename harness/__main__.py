@@ -48,6 +48,7 @@ examples:
   python -m harness compare --out /tmp/compare --duration 5 --seed 2 --fmus /tmp/fmus
   python -m harness compare --out /tmp/stiff --set plant.K_f=30000 --duration 5
   python -m harness compare my_scenario.toml --out /tmp/mine
+  python -m harness compare --system my/skyhook.toml --designs passive,hinf_susp,skyhook --out /tmp/mine
 """,
     "bench": """\
 examples:
@@ -193,7 +194,7 @@ def _compare(args) -> int:
     fmus = fmu_directory(args.fmus)
     with _output_kept_only_if_written(args.out):
         compare(args.out, fmus, args.duration, args.seed, progress=True, scenario=args.scenario,
-                overrides=overrides)
+                overrides=overrides, designs=args.designs, system=args.system)
     print((Path(args.out) / "metrics.md").read_text())
     return 0
 
@@ -277,6 +278,12 @@ def _compare_arguments(cmp) -> None:
     cmp.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                      help="set a scenario key in every run, e.g. plant.K_f=30000 (repeatable; as run --set; "
                           "not design or road.phase, which compare sets)")
+    cmp.add_argument("--system", metavar="PATH",
+                     help="system of the runs, as run --system (default: the scenario's); the components of "
+                          "yours that command the dampers (plant.c_cmd1..4) run as a design named by the component")
+    cmp.add_argument("--designs", type=lambda text: [d for d in text.split(",") if d], metavar="A,B,...",
+                     help="the designs to compare: the project's (passive, hinf_susp, ...) and the components of "
+                          "--system's that command the dampers, by name (default: every one available)")
     cmp.set_defaults(func=_compare)
 
 

@@ -1,11 +1,16 @@
-# long: one module holds the comparison's runs, figures, both tables and the claims they answer;
-# the claims (about 150 lines) are the part to move out when it grows further.
+# long: one module holds the comparison's runs, figures, both tables, the claims they answer and
+# what a system offers and what ran; the claims (about 150 lines) and that part (about 150) are the
+# parts to move out when it grows further.
 """The paper's comparison (Sec. 4.2, Figs. 16-18): the designs on two roads.
 
 Runs passive ("non control"), hinf_susp and hinf_nosusp, and the simple laws skyhook and
 sh_add they are set against (not in the paper), on the coordinate and the antiphase road
 of ``scenarios/paper_*.toml`` and writes the figures, ``metrics.md`` and ``metrics.json``,
-each atomically and ``metrics.json`` last.
+each atomically and ``metrics.json`` last. On the user's system (``system``) the components
+of theirs that command the dampers run as a design (`commanders`); ``designs`` chooses the
+designs. Off the paper's scenario (`what_ran`) the outputs name the keys that differ, say
+"drawn as paper Fig. N" and grade no claim. `system_problem` is what a system lacks for a
+study (`harness.studies.study.NEEDS`).
 
 Figures, named by the paper's figure numbers (its captions: Fig. 16 "Time history",
 Fig. 17 "Lissajous figure (Suspension velocity and damping force)", Fig. 18 "PSD values"):
@@ -97,6 +102,69 @@ HEAD_BAND = (4.0, 8.0)       # head's vertical resonance
 WD_BAND = (0.5, 2.0)         # the Wd plateau, where the lateral sensitivity is high
 
 
+# -- What a system has, and what ran ------------------------------------------------------
+
+#: The plant inputs a design commands: the dampers' damping commands.
+COMMANDS = tuple(f"plant.c_cmd{i}" for i in range(1, 5))
+#: The project's controller component: the one that runs the designs of `DESIGNS`.
+CONTROLLER = "controller"
+#: The line style of a design of the user's own (a component of their system), not in the catalogue.
+OWN_STYLE = {"color": "tab:purple", "linestyle": "-", "lw": 1.3}
+#: The keys of a run that say how long and on which realisation it ran, not what: stated in every
+#: heading, not counted as differing from the paper's scenario (the paper gives no seed).
+NOT_SCENARIO = ("description", "record", "duration", "road.seed")
+
+
+def commanders(scenario: Scenario) -> tuple[str, ...]:
+    """The components of ``scenario``'s system whose outputs command the dampers
+    (`COMMANDS`), in coupling order; none: the commands hold their start value (passive)."""
+    system = scenario.loaded_system
+    fed = {c.source.split(".", 1)[0] for c in system.connections if c.destination in COMMANDS}
+    return tuple(name for name in system.names if name in fed)
+
+
+def system_problem(scenario: Scenario, need: str) -> str | None:
+    """What ``scenario``'s system lacks for ``need`` (None: nothing): "road and plant" (a
+    component ``road`` and a component ``plant``), "passive" (those, and nothing commanding the
+    dampers but the project's controller, whose passive design holds them at C_f, C_r) or
+    "controller" (those, and the dampers commanded by the project's controller alone)."""
+    names, own = scenario.loaded_system.names, [c for c in commanders(scenario) if c != CONTROLLER]
+    missing = [n for n in ("road", "plant") if n not in names]
+    if missing:
+        return f"it has no component {' and no '.join(map(repr, missing))} (its components: {', '.join(names)})"
+    if need == "passive" and own:
+        return (f"its component {', '.join(own)} commands the dampers ({COMMANDS[0]}..4): the runs would be "
+                "that controller's, not the passive damping C_f, C_r the study varies")
+    if need == "controller" and (own or CONTROLLER not in names):
+        return (f"the dampers are commanded by {', '.join(own) or 'nothing'}, not by the project's component "
+                f"{CONTROLLER!r} (HinfController.fmu) that runs the study's designs")
+    return None
+
+
+def own_name(component: str) -> str:
+    """The design key of a component of the user's that commands the dampers: its name, or
+    "NAME (own)" where it is also a design of the project."""
+    return f"{component} (own)" if component in DESIGNS else component
+
+
+def _leaves(data: dict, prefix: str = ""):
+    """(dotted key, value) of every non-table value of a scenario's data."""
+    for key, value in data.items():
+        yield from _leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else ((prefix + key, value),)
+
+
+def differences(ran: Scenario, paper: Scenario) -> dict:
+    """{dotted key: (value that ran, the paper's)} of every key of ``ran`` that differs from
+    ``paper`` (the same design on the paper's scenario), but `NOT_SCENARIO`."""
+    def flat(s: Scenario) -> dict:      # the plant by all its parameters: a default is no difference
+        data = {k: v for k, v in s.resolved().items() if k != "plant"}
+        return {**dict(_leaves(data)), **{f"plant.{k}": v for k, v in s.plant_params().flat().items() if k != "V"}}
+
+    a, b = flat(ran), flat(paper)
+    return {k: (a.get(k), b.get(k)) for k in sorted(set(a) | set(b))
+            if a.get(k) != b.get(k) and not any(k == n or k.startswith(n + ".") for n in NOT_SCENARIO)}
+
+
 def available_designs(fmu_dir) -> tuple[str, ...]:
     """The designs that can run: all of `DESIGNS` with the controller FMU, else passive only."""
     if (Path(fmu_dir) / runner.CONTROLLER_FMU).is_file():
@@ -114,36 +182,120 @@ FIGURE_SIGNALS = ("plant.a_z", "plant.a_y", "plant.v_s1", "plant.F_d1")
 INPUTS_DIR = "scenarios"
 
 
+def _paper(road: str) -> Scenario:
+    return Scenario.load(SCENARIOS_DIR / f"paper_{road}.toml", scenario_file)
+
+
+def _unknown_design(name: str, own: tuple, system) -> ConfigError:
+    return ConfigError("--designs", name, "no such design",
+                       f"the project's designs {', '.join(DESIGNS)}"
+                       + (f" or a component of {system} that commands the dampers: {', '.join(own)}" if own else ""))
+
+
+def _recorded(s: Scenario) -> Scenario:
+    if s.record != "all" and not set(FIGURE_SIGNALS) <= set(s.record):
+        s = s.with_overrides({"record.variables": list(dict.fromkeys((*s.record, *FIGURE_SIGNALS)))})
+    return s
+
+
 def scenarios(fmu_dir, duration: float | None = 20.0, seed: int | None = 1, scenario=None,
-              overrides: dict | None = None) -> dict:
-    """{road: {design: Scenario}}: the runs of the comparison, every available design on
-    both roads, from the paper's scenarios (``scenarios/paper_{road}.toml``) or, with
-    ``scenario`` (a file), from that one with its ``road.phase`` set per road. ``overrides``
-    (dotted keys, as ``run --set``) apply to every run, then ``duration`` and the road seed
-    where not None.
+              overrides: dict | None = None, designs=None, system=None) -> dict:
+    """{road: {design: Scenario}}: the runs of the comparison, each design on both roads,
+    from the paper's scenarios (``scenarios/paper_{road}.toml``) or, with ``scenario`` (a
+    file), from that one with its ``road.phase`` set per road. ``overrides`` (dotted keys, as
+    ``run --set``) apply to every run, then ``duration`` and the road seed where not None.
+
+    ``system`` (a system as the scenario key ``system`` takes it; default: the scenario's)
+    is the system of the runs. The components of it that command the dampers (`commanders`),
+    but the project's ``controller``, are one design of the user's, keyed `own_name`. The
+    project's designs run in it where it can run them (it has the project's controller, or
+    nothing commands its dampers: passive), else in the paper's scenario's system with the
+    same keys. ``designs`` (names: the project's, or a component of the user's, which comes
+    first where the names are the same) chooses among them; default: every design available
+    (`available_designs`) and the user's.
 
     Raises
     ------
     ConfigError
-        If ``overrides`` sets a key of `SETS` (compare sets it itself), or a value is not allowed.
+        If ``overrides`` sets a key of `SETS` (compare sets it itself), ``designs`` names no
+        design, or a value is not allowed.
     """
     overrides = dict(overrides or {})
     for key in overrides:
         if key in SETS:
             raise ConfigError("command line", key, "compare sets it itself: every design runs on both roads",
                               f"any scenario key but {', '.join(SETS)}")
+    if system is not None:
+        overrides["system"] = str(system)
     fixed = {**({} if duration is None else {"duration": duration}), **({} if seed is None else {"road.seed": seed})}
-    designs, runs = available_designs(fmu_dir), {}
+    runs, available = {}, available_designs(fmu_dir)
     for road in ROADS:
-        base = Scenario.load(scenario if scenario is not None else SCENARIOS_DIR / f"paper_{road}.toml",
-                             scenario_file)
+        base = Scenario.load(scenario, scenario_file) if scenario is not None else _paper(road)
         phase = {"road.phase": road} if scenario is not None else {}
-        for design in designs:
-            s = base.with_overrides({**overrides, **phase, "design": design, **fixed})
-            if s.record != "all" and not set(FIGURE_SIGNALS) <= set(s.record):
-                s = s.with_overrides({"record.variables": list(dict.fromkeys((*s.record, *FIGURE_SIGNALS)))})
-            runs.setdefault(road, {})[design] = s
+        mine = base.with_overrides({**overrides, **phase, "design": "passive", **fixed})
+        by_commander = commanders(mine)
+        own = tuple(c for c in by_commander if c != CONTROLLER)
+        runnable = available if CONTROLLER in mine.names else () if own else ("passive",)
+        keys = {own_name(c): c for c in own}
+        chosen = tuple(designs) if designs else (*available, *keys)
+        for name in chosen:
+            if name in own or name in keys:
+                runs.setdefault(road, {})[own_name(name)] = _recorded(mine)
+            elif name not in DESIGNS:
+                raise _unknown_design(name, own, overrides.get("system", base.system))
+            elif name in runnable:
+                runs.setdefault(road, {})[name] = _recorded(mine.with_overrides({"design": name}))
+            else:       # the user's system cannot run it: the paper's system, with the same keys
+                runs.setdefault(road, {})[name] = _recorded(
+                    mine.with_overrides({"system": _paper(road).system, "design": name}))
     return runs
+
+
+def what_ran(runs: dict) -> dict:
+    """What the comparison ``runs`` ({road: {design: Scenario}}) are: ``paper`` (True: every
+    run is the paper's scenario with one of the project's designs, but `NOT_SCENARIO`),
+    ``differs`` ({key: (the values that ran, the paper's)}), ``systems`` ({system: designs})
+    and ``road_class``, ``speed`` (the values that ran)."""
+    differs, systems, classes, speeds = {}, {}, set(), set()
+    for road, by_design in runs.items():
+        for design, s in by_design.items():
+            paper = _paper(road).with_overrides({"design": design if design in DESIGNS else "passive"})
+            for key, (value, theirs) in differences(s, paper).items():
+                if key == "design" and design not in DESIGNS:     # its system says what commands
+                    continue
+                differs.setdefault(key, ([], theirs))[0].append(value)
+            systems.setdefault(s.system, []).append(design)
+            classes.add(s.road.road_class)
+            speeds.add(s.speed)
+    own = any(d not in DESIGNS for by_design in runs.values() for d in by_design)
+    return {"paper": not differs and not own,
+            "differs": {k: (list(dict.fromkeys(v)), p) for k, (v, p) in differs.items()},
+            "systems": {k: list(dict.fromkeys(v)) for k, v in systems.items()},
+            "road_class": sorted(classes), "speed": sorted(speeds)}
+
+
+def _shown(value) -> str:
+    return "(unset)" if value is None else f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def differing(ran: dict, short: bool = False) -> str:
+    """The keys `what_ran` found differing from the paper's scenario, as "key = value (paper:
+    value)"; ``short``: "key=value", the system by its file name."""
+    if short:
+        return ", ".join(f"{k}={'|'.join(Path(_shown(x)).name if k == 'system' else _shown(x) for x in v)}"
+                         for k, (v, _) in ran["differs"].items())
+    return "; ".join(f"`{k}` = {' or '.join(_shown(x) for x in v)} (paper: {_shown(p)})"
+                     for k, (v, p) in ran["differs"].items())
+
+
+def _scenario_text(ran: dict, duration: float, seed) -> str:
+    """metrics.md's statement of a scenario that is not the paper's."""
+    systems = "; ".join(f"{system} ({', '.join(designs)})" for system, designs in ran["systems"].items())
+    return (f"**Not the paper's scenario** (Sec. 4.2, `scenarios/paper_*.toml`). What ran: system {systems}; "
+            f"ISO 8608 road class {', '.join(ran['road_class'])}, coordinate and antiphase phase; speed "
+            f"{', '.join(f'{v:g}' for v in ran['speed'])} m/s; {duration:g} s, road seed {seed}. Keys that differ "
+            f"from the paper's scenario: {differing(ran) or 'none (a design of the user’s own runs)'}. The paper's "
+            "claims are not graded on it; the figures are drawn as the paper's Figs. 16-18 are, of these runs.")
 
 
 def run_all(fmu_dir, duration: float | None = 20.0, seed: int | None = 1, progress: bool = False,
@@ -215,18 +367,25 @@ def _band_mean(f, p, band) -> float:
 # -- Figures --------------------------------------------------------------------------------
 
 def _plot(ax, x, y, design, **kw):
-    ax.plot(x, y, label=LABELS[design], **{**STYLES[design], **kw})
+    ax.plot(x, y, label=LABELS.get(design, f"{design} (your component)"), **{**STYLES.get(design, OWN_STYLE), **kw})
 
 
 def _plotted(runs: dict):
-    return [(design, r) for design, r in runs.items() if design in PLOTTED]
+    """The runs drawn: the designs of `PLOTTED` and the user's own."""
+    return [(design, r) for design, r in runs.items() if design in PLOTTED or design not in DESIGNS]
+
+
+def _fig(n: int, ran: dict | None) -> str:
+    """A figure's name in its title: the paper's figure, or what it is drawn as, and on what."""
+    return (f"Paper Fig. {n}" if ran is None or ran["paper"] else
+            f"Not the paper's scenario: {differing(ran, short=True) or 'designs of your own'}\ndrawn as paper Fig. {n}")
 
 
 def _window(duration: float) -> tuple[float, float]:
     return WINDOW[0], min(WINDOW[1], duration)
 
 
-def _time_histories(results, full: bool) -> Figure:
+def _time_histories(results, full: bool, ran: dict | None = None) -> Figure:
     """Paper Fig. 16: a_z on the coordinate road, a_y on the antiphase road."""
     fig = Figure(figsize=(10, 6.5), layout="constrained")
     axes = fig.subplots(2, 1, sharex=True)
@@ -236,19 +395,19 @@ def _time_histories(results, full: bool) -> Figure:
                                   (axes[1], "antiphase", "plant.a_y", "lateral a_y")):
         for design, r in _plotted(results[road]):
             keep = (r.time >= t0) & (r.time <= t1)
-            _plot(ax, r.time[keep], r[name][keep], design, lw=0.6 if full else STYLES[design]["lw"])
+            _plot(ax, r.time[keep], r[name][keep], design, lw=0.6 if full else STYLES.get(design, OWN_STYLE)["lw"])
         ax.set(ylabel=f"{label} [m/s²]", title=f"{road} road", xlim=(t0, t1))
         ax.grid(True, alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[1].set_xlabel("time [s]")
-    fig.suptitle(f"Paper Fig. 16, time history: the whole run, 0–{duration:g} s (window of "
+    fig.suptitle(f"{_fig(16, ran)}, time history: the whole run, 0–{duration:g} s (window of "
                  f"{FIGURES[16]}: {WINDOW[0]:g}–{min(WINDOW[1], duration):g} s)" if full else
-                 f"Paper Fig. 16, time history: {t0:g}–{t1:g} s, after the road's fade-in and the "
+                 f"{_fig(16, ran)}, time history: {t0:g}–{t1:g} s, after the road's fade-in and the "
                  f"filters' start-up (whole run: {FIG16_FULL})", fontsize=10)
     return fig
 
 
-def _lissajous(results) -> Figure:
+def _lissajous(results, ran: dict | None = None) -> Figure:
     """Paper Fig. 17: front-left damper force F_d1 against stroke velocity v_s1."""
     fig = Figure(figsize=(11, 5), layout="constrained")
     axes = fig.subplots(1, 2, sharey=True)
@@ -262,12 +421,12 @@ def _lissajous(results) -> Figure:
         ax.grid(True, alpha=0.3)
     axes[0].set_ylabel("front-left damper force F_d1 [N]")
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"Paper Fig. 17, Lissajous figure (suspension velocity and damping force): "
+    fig.suptitle(f"{_fig(17, ran)}, Lissajous figure (suspension velocity and damping force): "
                  f"{t0:g}–{t1:g} s", fontsize=10)
     return fig
 
 
-def _psd_figure(results) -> Figure:
+def _psd_figure(results, ran: dict | None = None) -> Figure:
     """Paper Fig. 18: PSDs of a_z (coordinate road) and a_y (antiphase road)."""
     fig = Figure(figsize=(11, 5), layout="constrained")
     axes = fig.subplots(1, 2)
@@ -284,7 +443,7 @@ def _psd_figure(results) -> Figure:
         ax.axvline(PSD_SPLIT_HZ, color="0.6", lw=0.6)
         ax.grid(True, which="both", alpha=0.3)
     axes[0].legend(fontsize=8)
-    fig.suptitle(f"Paper Fig. 18, PSD values (after the first {T_SKIP:g} s). Below {PSD_SPLIT_HZ:g} Hz: "
+    fig.suptitle(f"{_fig(18, ran)}, PSD values (after the first {T_SKIP:g} s). Below {PSD_SPLIT_HZ:g} Hz: "
                  f"Hann segment of {par['low_segment_s']:g} s, grid {par['low_bin_hz']:.3g} Hz; "
                  f"above (grey line): Welch, {par['high_nperseg']}-sample segments, "
                  f"{par['high_bin_hz']:.3g} Hz", fontsize=9)
@@ -367,6 +526,8 @@ CLAIMS = {
           "better than the controller without the suspension characteristic",
 }
 ANSWERS = {"coordinate": "C1, C2, C5 (vertical)", "antiphase": "C3, C4, C5 (lateral)"}
+#: ... and every design's on a scenario that is not the paper's.
+NOT_GRADED = "– (not the paper's scenario: not graded)"
 #: ... and the simple laws' cell: they answer no claim of the paper.
 LAW_ANSWER = "– (a simple law, not in the paper)"
 
@@ -488,9 +649,13 @@ def _conclusion(rel) -> dict:
     return out
 
 
-def claims(results, table) -> dict:
+def claims(results, table, ran: dict | None = None) -> dict:
     """{claim id: {"claim", "here", "verdict", "rule", "values"}} from the runs (the
-    verdict words of docs/results.md)."""
+    verdict words of docs/results.md); on a scenario that is not the paper's (``ran``,
+    `what_ran`), "not graded" and the keys that differ."""
+    if ran is not None and not ran["paper"]:
+        why = f"not graded: not the paper's scenario ({differing(ran, short=True) or 'designs of your own'})"
+        return {c: {"claim": text, "here": "", "values": {}, "rule": "", "verdict": why} for c, text in CLAIMS.items()}
     if not all(set(DESIGNS) <= set(table.get(road, {})) for road in ROADS):
         return {c: {"claim": text, "here": "only the passive design ran", "values": {}, "rule": "",
                     "verdict": "not checkable (no HinfController.fmu: the H∞ designs did not run)"}
@@ -502,10 +667,11 @@ def claims(results, table) -> dict:
     return {cid: {"claim": CLAIMS[cid], **out[cid]} for cid in CLAIMS}
 
 
-def _table(table: dict, metrics=METRICS, facts=RUN_FACTS, answers: bool = True) -> str:
+def _table(table: dict, metrics=METRICS, facts=RUN_FACTS, answers: bool = True, graded: bool = True) -> str:
     """Per road and design each of ``metrics`` and its change against passive, the
-    ``facts`` and, with ``answers``, the claims the row answers (without, a row starts
-    with "<road> road": only the ride table's start with "| <road> |")."""
+    ``facts`` and, with ``answers``, the claims the row answers, "not graded" where not
+    ``graded`` (without ``answers``, a row starts with "<road> road": only the ride
+    table's start with "| <road> |")."""
     head = ["road", "design"]
     for _, label, _ in metrics:
         head += [label, "vs passive"]
@@ -521,7 +687,7 @@ def _table(table: dict, metrics=METRICS, facts=RUN_FACTS, answers: bool = True) 
                 cells.append("" if pct is None else _pct(pct))
             cells += [_value(m[k]) for k, _ in facts]
             if answers:
-                cells.append(f"baseline of {ANSWERS[road]}" if design == "passive" else
+                cells.append(NOT_GRADED if not graded else f"baseline of {ANSWERS[road]}" if design == "passive" else
                              LAW_ANSWER if design in LAW_DESIGNS else ANSWERS[road])
             lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
@@ -558,11 +724,15 @@ def _claims_table(found: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _markdown(table, found, results, duration, seed, over=None) -> str:
+def _markdown(table, found, results, duration, seed, over=None, ran=None) -> str:  # long: the page, in order
     r0 = next(iter(results[ROADS[0]].values()))
     par = psd_parameters(int(np.count_nonzero(r0.time >= T_SKIP)), r0.step)
+    paper = ran is None or ran["paper"]
+    as_paper = "paper" if paper else "drawn as paper"
     return "\n".join([
-        f"# Paper Sec. 4.2: designs on both roads ({duration:g} s, seed {seed})", "",
+        f"# Paper Sec. 4.2: designs on both roads ({duration:g} s, seed {seed})" if paper else
+        f"# Designs on both roads, not the paper's scenario ({duration:g} s, seed {seed})", "",
+        *([] if paper else [_scenario_text(ran, duration, seed), ""]),
         *_tension_note(over or {}),
         f"ISO 2631-1 weighted (Wk vertical, Wd lateral) and plain RMS of the CoG accelerations a_z "
         f"(vertical) and a_y (lateral) after the first {T_SKIP:g} s. “vs passive”: the change of each "
@@ -571,7 +741,7 @@ def _markdown(table, found, results, duration, seed, over=None) -> str:
         f"equal) a_y cancels, on the antiphase road (right = − left) a_z does — and the value is below "
         f"{SYMMETRY_TOL:g} times the same metric of the same design on the other road, i.e. round-off "
         f"(metrics.json keeps the computed value). Wall time: the whole run, this machine.", "",
-        _table(table),
+        _table(table, graded=paper),
         "## Road holding and the body-fixed lateral sensor", "",
         f"Not in the paper (docs/model.md §11), after the first {T_SKIP:g} s. Dynamic tire load K_t z_t over the "
         "static "
@@ -579,7 +749,7 @@ def _markdown(table, found, results, duration, seed, over=None) -> str:
         "tension: total load below zero, where a real tire would leave the road; a_y + g·φ: what a "
         "body-fixed lateral accelerometer at the CoG reads (tilted with the roll), next to Eq. 8's a_y.", "",
         _table(table, ROAD_HOLDING, TENSION, answers=False),
-        "## The paper's claims", "",
+        *(["## The paper's claims", "",
         "Verdicts as in docs/results.md (**reproduced**, **partly reproduced**, **not reproduced**, "
         "**not checkable**), decided by the stated rule (its tolerances this project's choice, none the "
         "paper's) from this run: one road realisation, no interval, so not a verdict of the rule of "
@@ -587,15 +757,18 @@ def _markdown(table, found, results, duration, seed, over=None) -> str:
         "docs/results.md \"Robustness\"). PSDs: as in Fig. 18 "
         f"(below {par['split_hz']:g} Hz one Hann segment of {par['low_segment_s']:g} s on a "
         f"{par['low_bin_hz']:.3g} Hz grid, above it {par['high_nperseg']}-sample Welch segments).", "",
-        _claims_table(found),
+        _claims_table(found)] if paper else
+          ["## The paper's claims: not graded", "", "The scenario is not the paper's (the keys above): the "
+           "paper's claims (docs/results.md) are about its scenario and are not graded on this one.", ""]),
         "## Figures", "",
-        f"- `{FIGURES[16]}`: paper Fig. 16 (time history), a_z on the coordinate road and a_y on the "
+        f"- `{FIGURES[16]}`: {as_paper} Fig. 16 (time history), a_z on the coordinate road and a_y on the "
         f"antiphase road, {WINDOW[0]:g}–{WINDOW[1]:g} s; `{FIG16_FULL}`: the whole run.",
-        f"- `{FIGURES[17]}`: paper Fig. 17 (Lissajous figure), front-left damper force F_d1 against "
+        f"- `{FIGURES[17]}`: {as_paper} Fig. 17 (Lissajous figure), front-left damper force F_d1 against "
         f"suspension velocity v_s1, both roads, {WINDOW[0]:g}–{WINDOW[1]:g} s.",
-        f"- `{FIGURES[18]}`: paper Fig. 18 (PSD values) of a_z (coordinate road) and a_y (antiphase road).",
+        f"- `{FIGURES[18]}`: {as_paper} Fig. 18 (PSD values) of a_z (coordinate road) and a_y (antiphase road).",
         "- Line styles: passive solid black, H∞ with the suspension model dashed red, without it dotted blue; "
-        "the simple laws (docs/controller.md) skyhook dash-dotted green, SH-ADD dash-dot-dotted orange.", ""])
+        "the simple laws (docs/controller.md) skyhook dash-dotted green, SH-ADD dash-dot-dotted orange"
+        + ("; a design of your own (a component of your system) solid purple." if not paper else "."), ""])
 
 
 def _json(table, found, results) -> dict:
@@ -620,11 +793,14 @@ def _json(table, found, results) -> dict:
 
 
 def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 1, progress: bool = False, *,
-            scenario=None, overrides: dict | None = None) -> dict:
-    """Run the comparison (`scenarios`: ``duration``, ``seed``, ``scenario`` and ``overrides``
-    as there) and write the scenarios it ran (`write_inputs`), the figures (`FIGURES`,
+            scenario=None, overrides: dict | None = None, designs=None, system=None) -> dict:
+    """Run the comparison (`scenarios`: ``duration``, ``seed``, ``scenario``, ``overrides``,
+    ``designs`` and ``system`` as there) and write the scenarios it ran (`write_inputs`), the figures (`FIGURES`,
     `FIG16_FULL`), ``metrics.md`` and ``metrics.json`` into
     ``out_dir``.
+
+    Titles, ``metrics.md`` and the claims say what ran (`what_ran`): on a scenario that is
+    not the paper's, the keys that differ, no "Paper Fig. N" and no graded claim.
 
     Runs whose tires were in tension past the threshold with ``plant.tire_liftoff`` off are
     logged as warnings and named at the top of ``metrics.md`` (`tension_warnings`).
@@ -639,21 +815,21 @@ def compare(out_dir, fmu_dir, duration: float | None = 20.0, seed: int | None = 
         {road: {design: metrics}}.
     """
     out = output_dir(out_dir)           # a wrong directory fails before the runs
-    runs = scenarios(fmu_dir, duration, seed, scenario, overrides)
-    first = next(iter(next(iter(runs.values())).values()))
+    runs = scenarios(fmu_dir, duration, seed, scenario, overrides, designs, system)
+    first, ran = next(iter(next(iter(runs.values())).values())), what_ran(runs)
     results = run_all(fmu_dir, progress=progress, runs=runs)
     table = _checked(results, runs)
     over = tension_warnings(table, runs)
-    found = claims(results, table)
+    found = claims(results, table, ran)
     # metrics.json goes first and comes back last: while it exists, the files beside it are its run's.
     (out / "metrics.json").unlink(missing_ok=True)
     write_inputs(out, runs, fmu_dir)
-    pngs = {FIGURES[16]: _png(_time_histories(results, full=False)),
-            FIG16_FULL: _png(_time_histories(results, full=True)),
-            FIGURES[17]: _png(_lissajous(results)),
-            FIGURES[18]: _png(_psd_figure(results))}
+    pngs = {FIGURES[16]: _png(_time_histories(results, full=False, ran=ran)),
+            FIG16_FULL: _png(_time_histories(results, full=True, ran=ran)),
+            FIGURES[17]: _png(_lissajous(results, ran)),
+            FIGURES[18]: _png(_psd_figure(results, ran))}
     for name, data in pngs.items():
         _save(data, out / name)
-    write_atomic(out / "metrics.md", _markdown(table, found, results, first.duration, first.road.seed, over))
+    write_atomic(out / "metrics.md", _markdown(table, found, results, first.duration, first.road.seed, over, ran))
     write_atomic(out / "metrics.json", json.dumps(_json(table, found, results), indent=2, allow_nan=False) + "\n")
     return table

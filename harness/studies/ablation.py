@@ -89,6 +89,8 @@ class Ablation:
     coordinate road (the vertical claim), both paired per road realisation."""
 
     name: ClassVar[str] = "ablation"
+    #: What it needs of a system (`harness.studies.study.NEEDS`): it runs the project's designs.
+    system_need: ClassVar[str] = "controller"
     variants: tuple[str, ...] = tuple(VARIANTS)
     seeds: tuple[int, ...] = tuple(range(1, 21))
     coordinate: bool = True       # also the vertical claim (coordinate road, passive reference)

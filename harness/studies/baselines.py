@@ -70,6 +70,8 @@ class Baselines:
     """
 
     name: ClassVar[str] = "baselines"
+    #: What it needs of a system (`harness.studies.study.NEEDS`): it runs the project's designs.
+    system_need: ClassVar[str] = "controller"
     zeta_sky: tuple[float, ...] = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8, 1.0, 1.5)
     f_cross: tuple[float, ...] = (0.25, 0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 8.0)     # Hz
     seeds: tuple[int, ...] = tuple(range(1, 11))

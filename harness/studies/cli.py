@@ -72,7 +72,7 @@ THROUGHPUT_OPTIONS = {
 }
 #: The options throughput does not take (it runs its own local clusters and runs).
 NOT_THROUGHPUT = {"--quick": "quick", "--scheduler": "scheduler", "--workers": "workers",
-                  "--retry-failed": "retry_failed", "--scenario": "scenario", "--set": "set"}
+                  "--retry-failed": "retry_failed", "--scenario": "scenario", "--set": "set", "--system": "system"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -95,6 +95,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     runs = parser.add_argument_group(f"the co-simulations of a study ({COSIMULATING})")
     runs.add_argument("--scenario", type=Path, metavar="FILE",
                       help="scenario file whose keys are set in every run (not the keys the study sweeps)")
+    runs.add_argument("--system", metavar="PATH",
+                      help="system of every run, as run --system (the scenario key system); refused, naming what "
+                           "it lacks, where the study needs more of it (damping: nothing but passive damping "
+                           "commands the dampers; kw2, ablation, robustness, baselines: the project's controller)")
     runs.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                       help="set a scenario key in every run, e.g. plant.K_f=30000 (repeatable; as run --set; "
                            "not the keys the study sweeps, e.g. plant.C_f and plant.C_r of damping)")
@@ -124,13 +128,14 @@ def refuse_options(args: argparse.Namespace) -> None:
         return
     for flag, dest in NOT_THROUGHPUT.items():
         if getattr(args, dest):
-            where = (COSIMULATING if dest in ("scenario", "set") else ", ".join(STUDIES))
+            where = (COSIMULATING if dest in ("scenario", "set", "system") else ", ".join(STUDIES))
             raise SystemExit(f"{flag} does not apply to study throughput (it runs its own local clusters of "
                              f"1 and 2 workers and passive runs): it is an option of the studies {where}")
 
 
 def overrides(args: argparse.Namespace) -> dict:
-    """The scenario keys ``--scenario`` and ``--set`` give (``--set`` last), parsed as ``run --set``."""
+    """The scenario keys ``--scenario``, ``--set`` and ``--system`` give (in that order: a later one
+    wins), parsed as ``run --set``."""
     from harness.definition.config import read_toml
     from harness.definition.scenario import Scenario, parse_override
     from harness.structure import scenario_file
@@ -142,6 +147,8 @@ def overrides(args: argparse.Namespace) -> dict:
         Scenario.from_data(data, str(args.scenario), scenario_file)     # its errors name the file
         out.update(scenario_overrides(data))
     out.update(parse_override(text) for text in args.set)
+    if args.system is not None:
+        out["system"] = args.system
     return out
 
 
@@ -190,7 +197,7 @@ def resume_command(args: argparse.Namespace) -> str:
     """The command line of ``args`` (the study's options as given), to run it again."""
     words = ["python", "-m", "harness", "study", args.name, "--out", str(args.out)]
     words += ["--quick"] * args.quick + ["--retry-failed"] * args.retry_failed + ["--no-progress"] * args.no_progress
-    for flag in ("--scheduler", "--workers", "--fmus", "--scenario"):
+    for flag in ("--scheduler", "--workers", "--fmus", "--scenario", "--system"):
         if getattr(args, _dest(flag)) is not None and not (flag == "--fmus" and args.fmus == DEFAULT_FMUS):
             words += [flag, str(getattr(args, _dest(flag)))]
     for text in args.set:

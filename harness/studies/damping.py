@@ -30,6 +30,8 @@ class Damping:
     """
 
     name: ClassVar[str] = "damping"
+    #: What it needs of a system (`harness.studies.study.NEEDS`): its grid is passive damping.
+    system_need: ClassVar[str] = "passive"
     c_lo: float = 500.0          # N s/m
     c_hi: float = 5000.0         # N s/m
     spacing: float = 250.0       # N s/m

@@ -33,6 +33,8 @@ class Kw2:
     """
 
     name: ClassVar[str] = "kw2"
+    #: What it needs of a system (`harness.studies.study.NEEDS`): it runs the project's designs.
+    system_need: ClassVar[str] = "controller"
     K_w2: tuple[float, ...] = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 4000.0, 6000.0)
     designs: tuple[str, ...] = ("hinf_susp", "hinf_nosusp")
     duration: float = 20.0       # s

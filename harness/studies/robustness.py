@@ -113,6 +113,8 @@ class Robustness:
     """
 
     name: ClassVar[str] = "robustness"
+    #: What it needs of a system (`harness.studies.study.NEEDS`): it runs the project's designs.
+    system_need: ClassVar[str] = "controller"
     speeds: tuple[float, ...] = (10.0, 16.7, 25.0, 33.3)   # m/s
     seeds: tuple[int, ...] = tuple(range(1, 21))
     duration: float = 8.0        # s per run: the full study in 15 min on 2 workers of this shared machine

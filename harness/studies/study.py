@@ -65,6 +65,34 @@ def swept_keys(specs) -> list[str]:
 
 #: The studies whose runs are co-simulations, in which --set and --scenario set keys.
 COSIMULATING = "damping, kw2, baselines, robustness, ablation"
+#: What a study needs of a system (``--system``, the scenario key ``system``), by the study's
+#: ``system_need`` (`harness.design_report.system_problem` checks it).
+NEEDS = {
+    "passive": "a system with components road and plant whose dampers nothing commands but the project's "
+               "controller (then passive): the study varies the passive damping C_f, C_r",
+    "controller": "a system with components road and plant whose dampers the project's component controller "
+                  "(HinfController.fmu) alone commands: the study runs the project's designs in it",
+}
+
+
+def check_system(study, specs, overrides: dict) -> None:
+    """Refuse a system (``overrides["system"]``) that lacks what ``study`` needs (its
+    ``system_need``, `NEEDS`), in one line: the system, the key, what is missing, what is allowed.
+
+    Raises
+    ------
+    ConfigError
+    """
+    from harness.design_report import system_problem
+
+    need = getattr(study, "system_need", None)
+    spec = next(spec for spec in specs if spec.get("kind") == "cosim")
+    scenario = Scenario.from_data(spec["scenario"], f"study {study.name} run",
+                                  scenario_file).with_overrides(overrides)
+    problem = system_problem(scenario, need)
+    if problem is not None:
+        raise ConfigError(str(overrides["system"]), "system", f"study {study.name} cannot run on it: {problem}",
+                          NEEDS[need])
 
 
 def overriding(study, specs, overrides: dict) -> Callable[[dict], dict]:
@@ -80,13 +108,16 @@ def overriding(study, specs, overrides: dict) -> Callable[[dict], dict]:
     if not overrides:
         return lambda spec: spec
     if not any(spec.get("kind") == "cosim" for spec in specs):
-        key = next(iter(overrides))
-        how = ("its run is the harness's comparison: python -m harness compare --set KEY=VALUE"
-               if any(spec.get("kind") == "compare" for spec in specs) else "it runs no co-simulation")
+        key = "system" if "system" in overrides else next(iter(overrides))
+        how = ("its run is the harness's comparison: python -m harness compare --system FILE --set KEY=VALUE"
+               if any(spec.get("kind") == "compare" for spec in specs) else
+               "it runs no co-simulation: it computes the linear model or the project's designs")
         raise ConfigError("command line", key, f"study {study.name} has no scenario to set it in ({how})",
-                          f"--set and --scenario in a study that co-simulates ({COSIMULATING})")
-    swept = swept_keys(specs)
+                          f"--system, --set and --scenario in a study that co-simulates ({COSIMULATING})")
+    swept = [key for key in swept_keys(specs) if key != "system"]     # --system sets every run's
     for key in overrides:
+        if key == "system":
+            continue
         if key in swept or any(s.startswith(key + ".") for s in swept):
             raise ConfigError("command line", key, f"study {study.name} sets it itself in its runs",
                               f"a scenario key the study does not sweep (it sweeps {', '.join(swept)})")
@@ -96,8 +127,13 @@ def overriding(study, specs, overrides: dict) -> Callable[[dict], dict]:
             return spec
         scenario = Scenario.from_data(spec["scenario"], f"study {study.name} run",
                                       scenario_file).with_overrides(overrides)
-        return {**spec, "scenario": scenario.data}
+        # A system file by its absolute path (as the scenario reads it): the run's key and its
+        # workers' reading of it do not depend on the folder the study was started in.
+        system = {"system": scenario.system} if "system" in overrides else {}
+        return {**spec, "scenario": {**scenario.data, **system}}
 
+    if "system" in overrides:
+        check_system(study, specs, overrides)
     for spec in specs:                  # the errors now, before any run
         apply(spec)
     return apply
@@ -123,9 +159,21 @@ def study_inputs(study, quick: bool, overrides: dict, scenario=None) -> str:
             "# (python -m harness study NAME --scenario FILE --set KEY=VALUE).\n" + toml_text(doc))
 
 
+def scenario_note(overrides: dict) -> list[str]:
+    """summary.md's statement of the keys set in every run (none: the study's own scenario)."""
+    if not overrides:
+        return []
+    keys = "; ".join(f"`{k}` = {v}" for k, v in overrides.items())
+    return [f"**Not the study's paper scenario**: every co-simulation ran with {keys} (--system, --scenario, "
+            "--set; study.toml). The numbers below are of these runs: where the text names a paper figure or "
+            "value, that is the paper's scenario, not this one.", ""]
+
+
 def write_progress(study, out, quick: bool, total_s: float, runs: Execution, results=None,
-                   summary: str | None = None, fault: str | None = None) -> dict:
+                   summary: str | None = None, fault: str | None = None, overrides: dict | None = None) -> dict:
     """Write ``study.json`` and ``summary.md`` of `run_study` (atomically); returns the former's content.
+
+    ``overrides``: the keys set in every run, stated at the top of ``summary.md`` (`scenario_note`).
 
     Without ``summary`` the study is incomplete: the counts of the runs done, no
     results, and why (``fault``, a `ClusterFault`'s, or running / interrupted).
@@ -152,7 +200,8 @@ def write_progress(study, out, quick: bool, total_s: float, runs: Execution, res
         "finish it (the finished runs are reused). Nothing is graded before every run is done."]
     write_atomic(out / "summary.md", "\n".join([
         f"# Study {study.name}{' (quick)' if quick else ''}{'' if complete else ' (incomplete)'}", "",
-        counts, "", *body, *(["", "## Failed runs", "", *failed] if failed else [])]) + "\n")
+        *scenario_note(overrides or {}), counts, "", *body,
+        *(["", "## Failed runs", "", *failed] if failed else [])]) + "\n")
     return doc
 
 
@@ -209,7 +258,8 @@ def run_study(study, out_dir, client, fmu_dir, *, quick: bool = False, retry_fai
     write_atomic(out / INPUTS_FILE, study_inputs(study, quick, overrides, scenario))
 
     def write(runs: Execution, results=None, summary: str | None = None, fault: str | None = None) -> dict:
-        return write_progress(study, out, quick, time.perf_counter() - start, runs, results, summary, fault)
+        return write_progress(study, out, quick, time.perf_counter() - start, runs, results, summary, fault,
+                              overrides)
 
     try:
         runs = execute(specs, out, client, fmu_dir, retry_failed=retry_failed, label=study.name,
