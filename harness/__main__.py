@@ -48,7 +48,7 @@ examples:
   python -m harness compare --out /tmp/compare --duration 5 --seed 2 --fmus /tmp/fmus
   python -m harness compare --out /tmp/stiff --set plant.K_f=30000 --duration 5
   python -m harness compare my_scenario.toml --out /tmp/mine
-  python -m harness compare --system my/skyhook.toml --designs passive,hinf_susp,skyhook --out /tmp/mine
+  python -m harness compare --system my/onoff.toml --designs passive,hinf_susp,onoff --out /tmp/mine
 """,
     "bench": """\
 examples:

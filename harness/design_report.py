@@ -143,8 +143,8 @@ def system_problem(scenario: Scenario, need: str) -> str | None:
 
 def own_name(component: str) -> str:
     """The design key of a component of the user's that commands the dampers: its name, or
-    "NAME (own)" where it is also a design of the project."""
-    return f"{component} (own)" if component in DESIGNS else component
+    "NAME_own" where it is also a design of the project (a file name too: `write_inputs`)."""
+    return f"{component}_own" if component in DESIGNS else component
 
 
 def _leaves(data: dict, prefix: str = ""):
@@ -294,7 +294,7 @@ def _scenario_text(ran: dict, duration: float, seed) -> str:
     return (f"**Not the paper's scenario** (Sec. 4.2, `scenarios/paper_*.toml`). What ran: system {systems}; "
             f"ISO 8608 road class {', '.join(ran['road_class'])}, coordinate and antiphase phase; speed "
             f"{', '.join(f'{v:g}' for v in ran['speed'])} m/s; {duration:g} s, road seed {seed}. Keys that differ "
-            f"from the paper's scenario: {differing(ran) or 'none (a design of the user’s own runs)'}. The paper's "
+            f"from the paper's scenario: {differing(ran) or 'none but the systems above'}. The paper's "
             "claims are not graded on it; the figures are drawn as the paper's Figs. 16-18 are, of these runs.")
 
 

@@ -234,3 +234,11 @@ def test_compare_on_the_paper_s_scenario_keeps_the_paper_s_labels(fmu_dir, tmp_p
     assert md.startswith("# Paper Sec. 4.2: designs on both roads (2 s, seed 1)\n\nISO 2631-1")
     assert "## The paper's claims\n" in md and "not the paper's" not in md
     assert [t.split(",")[0] for t in titles] == ["Paper Fig. 16"] * 2 + ["Paper Fig. 17", "Paper Fig. 18"]
+
+
+def test_a_component_named_as_a_project_design_is_the_user_s_and_keyed_apart(mine, fmu_dir):
+    (mine / "named.toml").write_text(_system(commands=True).replace("onoff", "skyhook"))
+    runs = cmp.scenarios(fmu_dir, 2.0, system=mine / "named.toml", designs=["passive", "skyhook"])
+    assert list(runs["coordinate"]) == ["passive", "skyhook_own"]
+    assert runs["coordinate"]["skyhook_own"].system == str(mine / "named.toml")
+    assert runs["coordinate"]["passive"].system == "closed_loop"
