@@ -18,7 +18,8 @@ from harness.definition.config import ConfigError
 from harness.definition.scenario import Scenario
 from harness.paths import SCENARIOS_DIR, SYSTEMS_DIR
 from harness.studies import STUDIES
-from harness.studies.study import overriding
+from harness.studies.store import run_key
+from harness.studies.study import overriding, with_designs
 
 ONOFF = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
@@ -242,3 +243,35 @@ def test_a_component_named_as_a_project_design_is_the_user_s_and_keyed_apart(min
     assert list(runs["coordinate"]) == ["passive", "skyhook_own"]
     assert runs["coordinate"]["skyhook_own"].system == str(mine / "named.toml")
     assert runs["coordinate"]["passive"].system == "closed_loop"
+
+
+# -- --designs on the studies -------------------------------------------------------------------
+
+def test_robustness_runs_the_designs_chosen_and_keeps_those_it_grades():
+    study = STUDIES["robustness"]().quick()
+    chosen = with_designs(study, ["hinf_nosusp", "passive", "hinf_susp"])
+    assert chosen.designs == ("passive", "hinf_susp", "hinf_nosusp")
+    keys = {run_key(spec) for spec in study.runs()}
+    assert len(chosen.runs()) < len(study.runs()) and {run_key(spec) for spec in chosen.runs()} <= keys
+    with pytest.raises(ConfigError, match=r"^--designs: passive,hinf_susp: study robustness grades the paper's "
+                                          r"claims on hinf_nosusp; allowed: designs that include passive, "):
+        with_designs(study, ["passive", "hinf_susp"])
+    with pytest.raises(ConfigError, match=r"^--designs: hinf_sup: not a design of study robustness; allowed: "):
+        with_designs(study, ["passive", "hinf_sup"])
+
+
+def test_a_study_about_its_own_designs_refuses_designs_in_one_line(fmu_dir, tmp_path, caplog):
+    assert main(["study", "damping", "--quick", "--designs", "passive", "--fmus", str(fmu_dir),
+                 "--out", str(tmp_path / "d"), "--no-progress"]) == 1
+    [line] = [r.getMessage() for r in caplog.records if r.levelname == "ERROR"]
+    assert line == ("--designs: passive: study damping runs the designs it is about, not a choice; allowed: "
+                    "--designs on compare and study robustness")
+
+
+def test_the_damping_summary_states_the_road_and_speed_that_ran(fmu_dir, tmp_path):
+    out = tmp_path / "damping"
+    assert main(["study", "damping", "--quick", "--set", "road.class=D", "--set", "speed=25", "--fmus", str(fmu_dir),
+                 "--out", str(out), "--no-progress"]) == 0
+    summary = (out / "summary.md").read_text()
+    assert "4 s at 25 m/s, ISO 8608 class D, seed 1" in summary and "class C" not in summary
+    assert "every co-simulation ran with `road.class` = D; `speed` = 25" in summary

@@ -46,7 +46,7 @@ from harness.studies.frequency_response import FrequencyResponse
 from harness.studies.kw2 import Kw2
 from harness.studies.reduction import Reduction
 from harness.studies.robustness import Robustness
-from harness.studies.study import COSIMULATING, overriding, run_study
+from harness.studies.study import COSIMULATING, overriding, run_study, with_designs
 from harness.studies.throughput import throughput, throughput_markdown, update_section
 
 log = logging.getLogger(__name__)
@@ -72,7 +72,8 @@ THROUGHPUT_OPTIONS = {
 }
 #: The options throughput does not take (it runs its own local clusters and runs).
 NOT_THROUGHPUT = {"--quick": "quick", "--scheduler": "scheduler", "--workers": "workers",
-                  "--retry-failed": "retry_failed", "--scenario": "scenario", "--set": "set", "--system": "system"}
+                  "--retry-failed": "retry_failed", "--scenario": "scenario", "--set": "set", "--system": "system",
+                  "--designs": "designs"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -99,6 +100,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                       help="system of every run, as run --system (the scenario key system); refused, naming what "
                            "it lacks, where the study needs more of it (damping: nothing but passive damping "
                            "commands the dampers; kw2, ablation, robustness, baselines: the project's controller)")
+    runs.add_argument("--designs", type=lambda text: [d for d in text.split(",") if d], metavar="A,B,...",
+                      help="robustness only: the designs to run, among its own, with passive, hinf_susp and "
+                           "hinf_nosusp, which it grades (default: every design the controller FMU carries)")
     runs.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                       help="set a scenario key in every run, e.g. plant.K_f=30000 (repeatable; as run --set; "
                            "not the keys the study sweeps, e.g. plant.C_f and plant.C_r of damping)")
@@ -128,7 +132,8 @@ def refuse_options(args: argparse.Namespace) -> None:
         return
     for flag, dest in NOT_THROUGHPUT.items():
         if getattr(args, dest):
-            where = (COSIMULATING if dest in ("scenario", "set", "system") else ", ".join(STUDIES))
+            where = (COSIMULATING if dest in ("scenario", "set", "system") else "robustness" if dest == "designs"
+                     else ", ".join(STUDIES))
             raise SystemExit(f"{flag} does not apply to study throughput (it runs its own local clusters of "
                              f"1 and 2 workers and passive runs): it is an option of the studies {where}")
 
@@ -177,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     study = STUDIES[args.name]()
     study = study.quick() if args.quick else study
+    study = with_designs(study, args.designs) if args.designs else study
     inputs = {"overrides": overrides(args), "scenario": args.scenario}
     overriding(study, study.runs(), inputs["overrides"])      # its errors before a cluster starts
     if not study.runs():
@@ -202,6 +208,8 @@ def resume_command(args: argparse.Namespace) -> str:
             words += [flag, str(getattr(args, _dest(flag)))]
     for text in args.set:
         words += ["--set", text]
+    if args.designs:
+        words += ["--designs", ",".join(args.designs)]
     return shlex.join(words)
 
 

@@ -109,9 +109,12 @@ class Damping:
             ax.legend(fontsize=7, loc="upper right")
         fig.savefig(out / "fig8_damping_contours.png", dpi=110)
 
+        # The road and speed as they ran (--set may change them), from a run's own spec.
+        ran = runs.get(self.spec(*self.paper, "coordinate"))["spec"]["scenario"]
         lines = [f"Passive damping grid C_f, C_r = {c[0]:g} ... {c[-1]:g} N s/m, spacing {self.spacing:g} "
-                 f"({len(c)}x{len(c)} points, 2 co-simulations each), {self.duration:g} s at "
-                 f"{self.speed:g} m/s, ISO 8608 class C, seed {self.seed}; RMS after {T_SKIP:g} s. "
+                 f"({len(c)}x{len(c)} points, 2 co-simulations each), {ran['duration']:g} s at "
+                 f"{ran['speed']:g} m/s, ISO 8608 class {ran['road']['class']}, seed {ran['road']['seed']}; "
+                 f"RMS after {T_SKIP:g} s. "
                  "Figure: `fig8_damping_contours.png`.", "",
                  "| quantity | minimum at C_f, C_r [N s/m] | minimum [m/s²] | at the paper's 2000, 1300 [m/s²] |",
                  "|---|---|---|---|"]

@@ -121,6 +121,8 @@ class Robustness:
     #: Every design of DESIGNS the controller FMU carries, fixed when the study is made (it is
     #: one of the study's recorded parameters).
     designs: tuple[str, ...] = field(default_factory=shipped_designs)
+    #: The designs its claims are graded on: ``--designs`` keeps them (`harness.studies.study.with_designs`).
+    graded_designs: ClassVar[tuple[str, ...]] = PHASE_ONLY
     design_speed: float = DEFAULT_SPEED    # m/s: the shipped designs'
     equal_K_w2: tuple[float, ...] = (4000.0, 6000.0)
     #: Fig. 8: the paper's point and its neighbours at the damping study's spacing (250 N s/m),

@@ -9,7 +9,7 @@ runs (`harness.studies.execute.execute`), then the report, and keeps ``study.jso
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Callable
 
 import numpy as np
@@ -73,6 +73,31 @@ NEEDS = {
     "controller": "a system with components road and plant whose dampers the project's component controller "
                   "(HinfController.fmu) alone commands: the study runs the project's designs in it",
 }
+
+
+def with_designs(study, designs):
+    """``study`` running only ``designs`` of its own (``--designs``): a study with a
+    ``designs`` parameter (robustness), each name one of them, and every design it grades
+    (its ``graded_designs``) kept; the study's order.
+
+    Raises
+    ------
+    ConfigError
+        Naming the first name refused, or the study, and what is allowed.
+    """
+    given = ",".join(designs)
+    if "designs" not in {f.name for f in fields(study)}:
+        raise ConfigError("--designs", given, f"study {study.name} runs the designs it is about, not a choice",
+                          "--designs on compare and study robustness")
+    for name in designs:
+        if name not in study.designs:
+            raise ConfigError("--designs", name, f"not a design of study {study.name}",
+                              f"some of {', '.join(study.designs)}")
+    for name in getattr(study, "graded_designs", ()):
+        if name not in designs:
+            raise ConfigError("--designs", given, f"study {study.name} grades the paper's claims on {name}",
+                              f"designs that include {', '.join(study.graded_designs)}")
+    return replace(study, designs=tuple(d for d in study.designs if d in designs))
 
 
 def check_system(study, specs, overrides: dict) -> None:
