@@ -275,3 +275,11 @@ def test_the_damping_summary_states_the_road_and_speed_that_ran(fmu_dir, tmp_pat
     summary = (out / "summary.md").read_text()
     assert "4 s at 25 m/s, ISO 8608 class D, seed 1" in summary and "class C" not in summary
     assert "every co-simulation ran with `road.class` = D; `speed` = 25" in summary
+
+
+def test_the_baselines_summary_states_the_road_and_speed_that_ran(fmu_dir, tmp_path):
+    out = tmp_path / "baselines"
+    assert main(["study", "baselines", "--quick", "--set", "road.class=B", "--set", "speed=20", "--fmus",
+                 str(fmu_dir), "--out", str(out), "--no-progress"]) == 0
+    summary = (out / "summary.md").read_text()
+    assert "ISO 8608 class B, 4 s at 20 m/s" in summary and "class C" not in summary

@@ -26,7 +26,7 @@ from harness.definition.metrics import T_SKIP
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, study_scenario
 from harness.studies.store import OK, run_key
-from harness.studies.study import figure
+from harness.studies.study import figure, ran_scenario
 from harness.studies.verdicts import MARGIN_PERCENT, mean_halfwidth, word_of
 
 #: The tuning parameter of each law (a HinfController parameter, scenario key controller.NAME),
@@ -151,7 +151,7 @@ class Baselines:
                 "f_cross_rule_hz": simple_laws.crossover_hz()}
         results = {"seeds": list(self.seeds), "rule": rule, "sweep": sweep, **comparison}
         self._figure(sweep, comparison, out)
-        return results, "\n".join(self._summary(sweep, comparison, rule))
+        return results, "\n".join(self._summary(sweep, comparison, rule, ran_scenario(runs, self.runs())))
 
     def _figure(self, sweep, comparison, out: Path) -> None:
         fig, axes = figure(1, 2, (11, 4.2))
@@ -171,11 +171,12 @@ class Baselines:
             ax.legend(fontsize=8)
         fig.savefig(out / "baselines_sweep.png", dpi=110)
 
-    def _summary(self, sweep, comparison, rule) -> list[str]:
+    def _summary(self, sweep, comparison, rule, ran: dict) -> list[str]:
+        """``ran``: a run's scenario (`ran_scenario`), the road class and speed that ran."""
         n = len(self.seeds)
-        lines = [f"{n} road realisations (seeds {self.seeds[0]}…{self.seeds[-1]}), ISO 8608 class C, "
-                 f"{self.duration:g} s at {self.speed:g} m/s, RMS after {T_SKIP:g} s; mean ± half-width of "
-                 "the 95 % confidence interval (Student t). Criterion: " + CRITERION + ". Figure: "
+        lines = [f"{n} road realisations (seeds {self.seeds[0]}…{self.seeds[-1]}), ISO 8608 class "
+                 f"{ran['road']['class']}, {self.duration:g} s at {ran['speed']:g} m/s, RMS after {T_SKIP:g} s; "
+                 "mean ± half-width of the 95 % confidence interval (Student t). Criterion: " + CRITERION + ". Figure: "
                  "`baselines_sweep.png`.", "",
                  f"Tuning rules: skyhook c_sky = zeta_sky × 2√(K m) per corner (critical damping "
                  f"{rule['skyhook_critical_damping_N_s_per_m'][0]:.0f} N s/m front, "

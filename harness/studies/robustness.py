@@ -34,7 +34,7 @@ from harness.paths import DESIGNS_DIR
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, study_scenario, synthesis_spec
 from harness.studies.store import OK, run_key
-from harness.studies.study import figure
+from harness.studies.study import figure, ran_scenario
 from harness.studies.verdicts import HOLDS, MARGIN_PERCENT, REVERSED, RULE, cell, combine, grade, mean_ci, verdict_word
 
 #: The metric each road is judged by (the other direction is round-off there).
@@ -309,7 +309,7 @@ class Robustness:
                    "claims": self.claims(runs), "phase_only": self.claims(runs, "fixed"),
                    "tables": self.tables(runs), "phase_only_tables": self.tables(runs, "fixed")}
         self._figure(results["tables"], out)
-        return results, "\n".join(self._summary(results))
+        return results, "\n".join(self._summary(results, ran_scenario(runs, self.runs())["road"]["class"]))
 
     def _figure(self, tables: dict, out: Path) -> None:
         """``robustness_speeds.png``: each controller's paired change against passive (mean and
@@ -375,10 +375,10 @@ class Robustness:
             lines.append("")
         return lines
 
-    def _summary(self, results: dict) -> list[str]:
+    def _summary(self, results: dict, road_class: str = "C") -> list[str]:
         n = len(self.seeds)
-        lines = [f"{n} ISO 8608 class C realisations per cell (seeds {self.seeds[0]}…{self.seeds[-1]}), random "
-                 f"line amplitudes, {self.duration:g} s per run, RMS after {T_SKIP:g} s; speeds "
+        lines = [f"{n} ISO 8608 class {road_class} realisations per cell (seeds {self.seeds[0]}…{self.seeds[-1]}), "
+                 f"random line amplitudes, {self.duration:g} s per run, RMS after {T_SKIP:g} s; speeds "
                  f"{', '.join(f'{v:g}' for v in self.speeds)} m/s. Designs: {', '.join(self.designs)}; "
                  f"`D@V`: design D synthesised for V m/s at its own K_w2 (without: the shipped {self.design_speed:g} "
                  "m/s design); `D K_w2=K`: synthesised at K for the design speed. Effects are paired (the same "

@@ -100,6 +100,13 @@ def with_designs(study, designs):
     return replace(study, designs=tuple(d for d in study.designs if d in designs))
 
 
+def ran_scenario(runs: Execution, specs) -> dict:
+    """The scenario the first co-simulation of ``specs`` ran, from its record: the study's
+    own keys with those ``--system``, ``--scenario`` and ``--set`` gave it, for a summary to
+    state the road and speed that ran."""
+    return runs.get(next(spec for spec in specs if spec.get("kind") == "cosim"))["spec"]["scenario"]
+
+
 def check_system(study, specs, overrides: dict) -> None:
     """Refuse a system (``overrides["system"]``) that lacks what ``study`` needs (its
     ``system_need``, `NEEDS`), in one line: the system, the key, what is missing, what is allowed.
