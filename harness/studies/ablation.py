@@ -98,6 +98,8 @@ class Ablation:
                "lateral gain and the vertical claim against passive",
         outputs=("ablation.png",),
         quick_s=40.1, full="1040 runs, 557.6 s on 2 workers (docs/results.md, 2026-12-15)")
+    #: What it needs of a system (`harness.studies.study.NEEDS`): it runs the project's designs.
+    system_need: ClassVar[str] = "controller"
     variants: tuple[str, ...] = tuple(VARIANTS)
     seeds: tuple[int, ...] = tuple(range(1, 21))
     coordinate: bool = True       # also the vertical claim (coordinate road, passive reference)

@@ -38,6 +38,8 @@ class Damping:
                "coordinate road (Wk a_z RMS) and the antiphase road (Wd a_y RMS)",
         outputs=("fig8_damping_contours.png",),
         quick_s=14.3, full="724 co-simulations of 20 s, 411 s on 2 workers (docs/results.md, 2026-12-12)")
+    #: What it needs of a system (`harness.studies.study.NEEDS`): its grid is passive damping.
+    system_need: ClassVar[str] = "passive"
     c_lo: float = 500.0          # N s/m
     c_hi: float = 5000.0         # N s/m
     spacing: float = 250.0       # N s/m
@@ -115,9 +117,12 @@ class Damping:
             ax.legend(fontsize=7, loc="upper right")
         fig.savefig(out / "fig8_damping_contours.png", dpi=110)
 
+        # The road and speed as they ran (--set may change them), from a run's own spec.
+        ran = runs.get(self.spec(*self.paper, "coordinate"))["spec"]["scenario"]
         lines = [f"Passive damping grid C_f, C_r = {c[0]:g} ... {c[-1]:g} N s/m, spacing {self.spacing:g} "
-                 f"({len(c)}x{len(c)} points, 2 co-simulations each), {self.duration:g} s at "
-                 f"{self.speed:g} m/s, ISO 8608 class C, seed {self.seed}; RMS after {T_SKIP:g} s. "
+                 f"({len(c)}x{len(c)} points, 2 co-simulations each), {ran['duration']:g} s at "
+                 f"{ran['speed']:g} m/s, ISO 8608 class {ran['road']['class']}, seed {ran['road']['seed']}; "
+                 f"RMS after {T_SKIP:g} s. "
                  "Figure: `fig8_damping_contours.png`.", "",
                  "| quantity | minimum at C_f, C_r [N s/m] | minimum [m/s²] | at the paper's 2000, 1300 [m/s²] |",
                  "|---|---|---|---|"]

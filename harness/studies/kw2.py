@@ -41,6 +41,8 @@ class Kw2:
                "antiphase road, against passive: roll acceleration and roll angle RMS",
         outputs=("fig14_kw2.png",),
         quick_s=22.1, full="41 tasks, 50.5 s on 1 worker (docs/results.md, 2026-12-12)")
+    #: What it needs of a system (`harness.studies.study.NEEDS`): it runs the project's designs.
+    system_need: ClassVar[str] = "controller"
     K_w2: tuple[float, ...] = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 4000.0, 6000.0)
     designs: tuple[str, ...] = ("hinf_susp", "hinf_nosusp")
     duration: float = 20.0       # s

@@ -35,7 +35,7 @@ from harness.studies.about import About
 from harness.studies.execute import Execution
 from harness.studies.runs import cosim_spec, study_scenario, synthesis_spec
 from harness.studies.store import OK, run_key
-from harness.studies.study import figure
+from harness.studies.study import figure, ran_scenario
 from harness.studies.verdicts import HOLDS, MARGIN_PERCENT, REVERSED, RULE, cell, combine, grade, mean_ci, verdict_word
 
 #: The metric each road is judged by (the other direction is round-off there).
@@ -123,12 +123,16 @@ class Robustness:
         outputs=("robustness_speeds.png",),
         quick_s=55.2, full="1728 runs of 8 s, 713 s on 2 workers, 12 min 20 s with the cluster's start and stop "
                            "(docs/results.md, 2026-12-15)")
+    #: What it needs of a system (`harness.studies.study.NEEDS`): it runs the project's designs.
+    system_need: ClassVar[str] = "controller"
     speeds: tuple[float, ...] = (10.0, 16.7, 25.0, 33.3)   # m/s
     seeds: tuple[int, ...] = tuple(range(1, 21))
     duration: float = 8.0        # s per run: the full study in 15 min on 2 workers of this shared machine
     #: Every design of DESIGNS the controller FMU carries, fixed when the study is made (it is
     #: one of the study's recorded parameters).
     designs: tuple[str, ...] = field(default_factory=shipped_designs)
+    #: The designs its claims are graded on: ``--designs`` keeps them (`harness.studies.study.with_designs`).
+    graded_designs: ClassVar[tuple[str, ...]] = PHASE_ONLY
     design_speed: float = DEFAULT_SPEED    # m/s: the shipped designs'
     equal_K_w2: tuple[float, ...] = (4000.0, 6000.0)
     #: Fig. 8: the paper's point and its neighbours at the damping study's spacing (250 N s/m),
@@ -315,7 +319,7 @@ class Robustness:
                    "claims": self.claims(runs), "phase_only": self.claims(runs, "fixed"),
                    "tables": self.tables(runs), "phase_only_tables": self.tables(runs, "fixed")}
         self._figure(results["tables"], out)
-        return results, "\n".join(self._summary(results))
+        return results, "\n".join(self._summary(results, ran_scenario(runs, self.runs())["road"]["class"]))
 
     def _figure(self, tables: dict, out: Path) -> None:
         """``robustness_speeds.png``: each controller's paired change against passive (mean and
@@ -381,10 +385,10 @@ class Robustness:
             lines.append("")
         return lines
 
-    def _summary(self, results: dict) -> list[str]:
+    def _summary(self, results: dict, road_class: str = "C") -> list[str]:
         n = len(self.seeds)
-        lines = [f"{n} ISO 8608 class C realisations per cell (seeds {self.seeds[0]}…{self.seeds[-1]}), random "
-                 f"line amplitudes, {self.duration:g} s per run, RMS after {T_SKIP:g} s; speeds "
+        lines = [f"{n} ISO 8608 class {road_class} realisations per cell (seeds {self.seeds[0]}…{self.seeds[-1]}), "
+                 f"random line amplitudes, {self.duration:g} s per run, RMS after {T_SKIP:g} s; speeds "
                  f"{', '.join(f'{v:g}' for v in self.speeds)} m/s. Designs: {', '.join(self.designs)}; "
                  f"`D@V`: design D synthesised for V m/s at its own K_w2 (without: the shipped {self.design_speed:g} "
                  "m/s design); `D K_w2=K`: synthesised at K for the design speed. Effects are paired (the same "
