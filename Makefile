@@ -7,6 +7,7 @@ PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+BASE_STAMP := $(VENV)/.installed-base
 CONSTRAINTS := constraints.txt
 LATEST_VENV ?= .venv-latest
 FMU_DIR ?= build/fmus
@@ -16,13 +17,20 @@ RESULTS ?= results
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml $(CONSTRAINTS)
+# The default install (what the README says a user needs: `pip install .`) for the demo,
+# the FMUs and the benchmark; the test extras (synthesis, pytest, ruff, other tools) on top
+# for the tests. Both in one venv: the tests' install is a superset of the demo's.
+$(BASE_STAMP): pyproject.toml $(CONSTRAINTS)
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) --upgrade pip
+	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e .
+	touch $@
+
+$(STAMP): $(BASE_STAMP)
 	$(BIN)/python -m pip install --quiet -c $(CONSTRAINTS) -e '.[test]'
 	touch $@
 
-fmus: $(STAMP)
+fmus: $(BASE_STAMP)
 	$(BIN)/python build_fmu.py --out $(FMU_DIR)
 	$(BIN)/python -m harness check $(FMU_DIR)
 
