@@ -267,5 +267,5 @@ def test_a_missing_fmu_is_named_with_where_it_was_looked_for(own, fmu_dir, tmp_p
                                                 rf"in {fmu_dir} \(--fmus\)$"):
         runner.run(_scenario(tmp_path / "lost.toml"), fmu_dir)
     with pytest.raises(FileNotFoundError, match=r"component plant: no VehiclePlant.fmu .*; component skyhook: .*; "
-                                                r"build the project's FMUs with python build_fmu.py"):
+                                                r"build the project's FMUs with semiactive build --out DIR"):
         runner.run(_scenario(tmp_path / "lost.toml"), tmp_path)
