@@ -35,11 +35,19 @@ BAR = re.compile(r"\d+%\|")
 DASK_WORDS = ("distributed", "Worker process", "still alive", "Traceback")
 
 
+def _as_from_a_terminal() -> None:
+    """SIGINT at its default, as a shell starts a command in the foreground: a suite run in
+    the background (``make test &``, ``nohup``) inherits SIGINT ignored, and a child that
+    ignores it would never see the test's Ctrl-C."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start(args, tmp: Path, name: str) -> subprocess.Popen:
-    """``python -m harness ARGS`` in its own process group; stdout, stderr to files in ``tmp``."""
+    """``python -m harness ARGS`` in its own process group, started as from a terminal
+    (`_as_from_a_terminal`); stdout, stderr to files in ``tmp``."""
     return subprocess.Popen([sys.executable, "-m", "harness", *map(str, args)], cwd=ROOT, start_new_session=True,
-                            stdin=subprocess.DEVNULL, stdout=(tmp / f"{name}.out").open("w"),
-                            stderr=(tmp / f"{name}.err").open("w"))
+                            preexec_fn=_as_from_a_terminal, stdin=subprocess.DEVNULL,
+                            stdout=(tmp / f"{name}.out").open("w"), stderr=(tmp / f"{name}.err").open("w"))
 
 
 def ctrl_c_once(process: subprocess.Popen, ready, what: str) -> None:
