@@ -171,7 +171,10 @@ def _start_run(fmu_dir, out: Path):
     writer runs and its temporary file exists: (process, the writer's PID)."""
     run = subprocess.Popen([sys.executable, "-m", "harness", "run", "--duration", "100", "--fmus", str(fmu_dir),
                             "--out", str(out)], cwd=ROOT, env=ENV, stdout=subprocess.PIPE,
-                           stderr=subprocess.PIPE, start_new_session=True)
+                           stderr=subprocess.PIPE, start_new_session=True,
+                           # SIGINT at its default, as from a terminal: a suite run in the
+                           # background inherits it ignored, and the Ctrl-C case would test nothing.
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while run.poll() is None and time.monotonic() < deadline:
         writers = _children(run.pid)
