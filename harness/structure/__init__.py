@@ -13,19 +13,19 @@ from __future__ import annotations
 from harness.definition.systems import is_structure_file
 from harness.paths import MAIN_SCENARIO
 from harness.structure.common import (
-                                      HARNESS_ANNOTATION,
-                                      MAX_ARCHIVE_BYTES,
-                                      MAX_ARCHIVE_MEMBERS,
-                                      MAX_XML_BYTES,
-                                      MODEL_NAME,
-                                      NS,
-                                      OSP_ANNOTATION,
-                                      OSP_FILE,
-                                      OSP_NS,
-                                      PAPER_SCENARIOS,
-                                      SSD_FILE,
-                                      SSP_FILE,
-                                      Structure,
+    HARNESS_ANNOTATION,
+    MAX_ARCHIVE_BYTES,
+    MAX_ARCHIVE_MEMBERS,
+    MAX_XML_BYTES,
+    MODEL_NAME,
+    NS,
+    OSP_ANNOTATION,
+    OSP_FILE,
+    OSP_NS,
+    PAPER_SCENARIOS,
+    SSD_FILE,
+    SSP_FILE,
+    Structure,
 )
 from harness.structure.container import CONTAINER_FILE, write_container_fmu
 from harness.structure.files import fmu_directory, read, scenario_file, write_structures

@@ -17,27 +17,27 @@ from harness.studies.damping import Damping
 from harness.studies.execute import Execution, attempt, dask_client, error_info, execute, record
 from harness.studies.faults import ClusterFault
 from harness.studies.frequency_response import (
-                                  RESPONSE_OUTPUTS,
-                                  FrequencyResponse,
-                                  antiphase_response,
-                                  pade_phase_limit_hz,
-                                  road_rms,
-                                  wheel_hop_hz,
+    RESPONSE_OUTPUTS,
+    FrequencyResponse,
+    antiphase_response,
+    pade_phase_limit_hz,
+    road_rms,
+    wheel_hop_hz,
 )
 from harness.studies.kw2 import Kw2
 from harness.studies.robustness import Robustness
 from harness.studies.runs import (
-                                  ROLL_SIGNALS,
-                                  TASKS,
-                                  UpstreamError,
-                                  compare_run,
-                                  controller_fmu,
-                                  cosim_run,
-                                  cosim_spec,
-                                  run_one,
-                                  study_scenario,
-                                  synthesis_spec,
-                                  synthesize_run,
+    ROLL_SIGNALS,
+    TASKS,
+    UpstreamError,
+    compare_run,
+    controller_fmu,
+    cosim_run,
+    cosim_spec,
+    run_one,
+    study_scenario,
+    synthesis_spec,
+    synthesize_run,
 )
 from harness.studies.study import run_study
 from harness.studies.throughput import throughput, throughput_markdown, update_section
